@@ -1,0 +1,94 @@
+"""The ``lbdem`` command line.
+
+Each subcommand lives in its own module ``lbdem.commands.<name>`` that defines
+
+- ``HELP``: one-line description,
+- ``add_arguments(parser)``: its options (units stated in every help text),
+- ``run(args) -> int``: does the work; heavy imports go inside ``run`` so that
+  ``lbdem --help`` stays fast.
+
+User errors are raised as :class:`lbdem.errors.LbdemError`; they are printed as one
+line ``lbdem <command>: error: <message>`` with exit status 2 (``--debug`` re-raises).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Order shown in ``lbdem --help``; a module not (yet) present is skipped.
+COMMANDS = [
+    "info",
+    "synth",
+    "segment",
+    "grains",
+    "pack",
+    "voxelise",
+    "permeability",
+    "profile",
+    "report",
+]
+
+
+def _load_commands():
+    mods = {}
+    for name in COMMANDS:
+        modname = f"lbdem.commands.{name}"
+        try:
+            mods[name] = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:  # only skip a command module that does not exist
+            if exc.name != modname:
+                raise
+    return mods
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lbdem",
+        description="XMT image of a granular bed -> grains -> DEM packing -> LBM permeability. "
+        "All quantities in SI units (m, s, kg, Pa s, m^2).",
+    )
+    parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"lbdem {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, mod in _load_commands().items():
+        p = sub.add_parser(
+            name,
+            help=mod.HELP,
+            description=getattr(mod, "DESCRIPTION", mod.HELP),
+            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        )
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show the full traceback on errors")
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    from .errors import LbdemError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        rc = args._run(args)
+    except LbdemError as exc:
+        if args.debug:
+            raise
+        msg = " ".join(str(exc).split()) or exc.__class__.__name__
+        print(f"lbdem {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"lbdem {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the ``lbdem`` command line; see :mod:`lbdem.cli`."""

@@ -1,0 +1,82 @@
+"""Progress reporting for long computations (steps, residual, ETA).
+
+On a terminal the line is rewritten in place; otherwise (Snakemake logs, CI) one
+line is written at most every ``interval`` seconds so that logs stay readable.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+class Progress:
+    """Report progress of an iterative computation.
+
+    Parameters
+    ----------
+    label : str
+        What is running, e.g. ``"LBM"``.
+    total : int or None
+        Expected number of steps (for the ETA), or None when unknown.
+    stream : file-like, optional
+        Where to write (default ``sys.stderr``).
+    interval : float
+        Minimum seconds between two reports.
+    enabled : bool
+        False silences all output.
+
+    Examples
+    --------
+    >>> p = Progress("demo", total=10, enabled=False)
+    >>> for i in range(10):
+    ...     p.update(i + 1, residual=1.0 / (i + 1))
+    >>> p.close()
+    """
+
+    def __init__(self, label, total=None, stream=None, interval=None, enabled=True):
+        self.label = label
+        self.total = total
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.interval = interval if interval is not None else (0.5 if self.tty else 10.0)
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+        self._last = -1e30
+        self._printed = False
+
+    def update(self, step, force=False, **values):
+        """Report ``step`` (and named values such as ``residual=``) if due."""
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self._last < self.interval:
+            return
+        self._last = now
+        elapsed = now - self.t0
+        parts = [f"{self.label}: step {step}"]
+        if self.total:
+            parts[0] += f"/{self.total}"
+        for k, v in values.items():
+            parts.append(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}")
+        parts.append(f"elapsed {elapsed:.1f} s")
+        if self.total and step > 0:
+            eta = elapsed * (self.total - step) / step
+            parts.append(f"ETA(max) {eta:.0f} s")
+        line = ", ".join(parts)
+        if self.tty:
+            self.stream.write("\r" + line.ljust(100))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+        self._printed = True
+
+    def close(self, message=None):
+        """Finish the report, optionally with a final message."""
+        if not self.enabled:
+            return
+        if self.tty and self._printed:
+            self.stream.write("\n")
+        if message:
+            self.stream.write(f"{self.label}: {message}\n")
+        self.stream.flush()
