@@ -1,0 +1,139 @@
+"""lbmpy peer measurement: D3Q19 TRT throughput on a periodic N^3 box (MLUPS).
+
+Runs in an interpreter that has lbmpy and pystencils (NOT lbdem); normally started
+by ``lbm_throughput.py`` as a subprocess::
+
+    python3 -m venv /tmp/lbmpy-venv && /tmp/lbmpy-venv/bin/pip install lbmpy pystencils
+    OMP_NUM_THREADS=2 /tmp/lbmpy-venv/bin/python benchmarks/lbmpy_peer.py \
+        --n 128 --steps 20 --reps 5 --threads 2 [--dtypes float64,float32] [--guo]
+
+Same approach as ``../shared/peers/lbmpy_mlups.py`` (plain C target, OpenMP):
+
+* ``kernel``: the generated stream-collide kernel called on two numpy arrays with one
+  ghost layer (fzyx layout), no periodic sync;
+* ``step``:   ``LatticeBoltzmannStep`` with ``periodicity=True`` timed by its own
+  ``benchmark_run`` (periodic ghost-layer sync + stream-collide + swap: a full step);
+* ``step_guo`` (with ``--guo``): the same full step with a constant Guo body force,
+  i.e. the physics lbdem's permeability step does.
+
+TRT with relaxation rate 1.8 and lbmpy's default odd rate (magic parameter 3/16),
+incompressible equilibrium as in the peer script.  Every figure is the median of
+``--reps`` timed blocks of ``--steps`` steps, after warm-up; MLUPS counts N^3 cells.
+One JSON object per line on stdout (``{"what": ..., "dtype": ..., "mlups": ...}``);
+a failed configuration prints ``{"...", "error": ...}`` and the others still run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+
+
+def _cfg(dtype, threads):
+    from pystencils import CreateKernelConfig, Target
+
+    cfg = CreateKernelConfig(target=Target.CPU, default_dtype=dtype)
+    cfg.cpu.openmp.enable = True
+    cfg.cpu.openmp.num_threads = threads
+    return cfg
+
+
+def _lbm_config(force=None):
+    from lbmpy import LBMConfig, LBStencil, Method, Stencil
+
+    kw = dict(stencil=LBStencil(Stencil.D3Q19), method=Method.TRT, relaxation_rate=1.8, compressible=False)
+    if force is not None:
+        from lbmpy import ForceModel
+
+        kw.update(force=force, force_model=ForceModel.GUO)
+    return LBMConfig(**kw)
+
+
+def kernel_bench(n, steps, reps, dtype, threads):
+    import pystencils as ps
+    from lbmpy import LBMOptimisation, create_lb_function
+
+    np_dtype = np.float64 if dtype == "float64" else np.float32
+    shape = (n + 2, n + 2, n + 2, 19)
+    src = ps.field.create_numpy_array_with_layout(shape, layout=(3, 2, 1, 0), dtype=np_dtype)
+    dst = ps.field.create_numpy_array_with_layout(shape, layout=(3, 2, 1, 0), dtype=np_dtype)
+    w = np.array([1 / 3] + [1 / 18] * 6 + [1 / 36] * 12, dtype=np_dtype)
+    src[...] = w
+    dst[...] = w
+    src_f = ps.Field.create_from_numpy_array("src", src, index_dimensions=1)
+    dst_f = ps.Field.create_from_numpy_array("dst", dst, index_dimensions=1)
+    opt = LBMOptimisation(symbolic_field=src_f, symbolic_temporary_field=dst_f, cse_global=True)
+    t0 = time.perf_counter()
+    k = create_lb_function(lbm_config=_lbm_config(), lbm_optimisation=opt, config=_cfg(dtype, threads))
+    tgen = time.perf_counter() - t0
+    for _ in range(4):  # warm-up
+        k(src=src, dst=dst)
+        src, dst = dst, src
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            k(src=src, dst=dst)
+            src, dst = dst, src
+        times.append((time.perf_counter() - t0) / steps)
+    chk = float(np.sum(src[1:-1, 1:-1, 1:-1, :], dtype=np.float64)) / n**3  # mass per cell, must stay 1
+    return times, tgen, chk
+
+
+def step_bench(n, steps, reps, dtype, threads, guo=False):
+    from lbmpy import LBMOptimisation
+    from lbmpy.lbstep import LatticeBoltzmannStep
+
+    t0 = time.perf_counter()
+    step = LatticeBoltzmannStep(domain_size=(n, n, n), periodicity=True,
+                                lbm_config=_lbm_config(force=(0.0, 0.0, 1e-6) if guo else None),
+                                lbm_optimisation=LBMOptimisation(cse_global=True),
+                                config=_cfg(dtype, threads))
+    tgen = time.perf_counter() - t0
+    step.run(4)
+    times = [1.0 / (step.benchmark_run(steps) * 1e6 / n**3) for _ in range(reps)]
+    return times, tgen
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=128, help="box side, cells")
+    p.add_argument("--steps", type=int, default=20, help="steps per timed block")
+    p.add_argument("--reps", type=int, default=5, help="timed blocks (median reported)")
+    p.add_argument("--threads", type=int, default=2, help="OpenMP threads")
+    p.add_argument("--dtypes", default="float64,float32", help="comma-separated")
+    p.add_argument("--guo", action="store_true", help="also time the full step with a Guo body force")
+    a = p.parse_args(argv)
+    import lbmpy
+    import pystencils
+
+    print(json.dumps({"what": "version", "lbmpy": lbmpy.__version__, "pystencils": pystencils.__version__,
+                      "n": a.n, "threads": a.threads}), flush=True)
+    for dtype in a.dtypes.split(","):
+        jobs = [("kernel", lambda: kernel_bench(a.n, a.steps, a.reps, dtype, a.threads)),
+                ("step", lambda: step_bench(a.n, a.steps, a.reps, dtype, a.threads))]
+        if a.guo:
+            jobs.append(("step_guo", lambda: step_bench(a.n, a.steps, a.reps, dtype, a.threads, guo=True)))
+        for what, fn in jobs:
+            rec = {"what": what, "dtype": dtype, "method": "TRT", "target": "CPU"}
+            try:
+                r = fn()
+                times, tgen = r[0], r[1]
+                med = statistics.median(times)
+                rec.update(s_per_step=med, mlups=a.n**3 / med * 1e-6,
+                           mlups_all=[a.n**3 / t * 1e-6 for t in times], codegen_s=tgen)
+                if len(r) > 2:
+                    rec["mass_per_cell"] = r[2]
+            except Exception as e:  # noqa: BLE001 - report and go on with the other configurations
+                rec["error"] = f"{type(e).__name__}: {e}"[:300]
+            print(json.dumps(rec), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
