@@ -35,6 +35,46 @@ def _png(fig):
     return base64.b64encode(buf.getvalue()).decode()
 
 
+def render_bed(pore, sample, voxel_size, max_side=128):
+    """Off-screen 3-D picture of a bed's grains (pyvista), as base64 PNG.
+
+    The solid phase (sample and not pore) is contoured at the half-voxel level on a
+    grid coarsened to at most ``max_side`` voxels per side, coloured by height.
+    Returns None when off-screen rendering is unavailable.
+    """
+    try:
+        import pyvista as pv
+    except ImportError:  # pragma: no cover
+        return None
+    solid = (np.asarray(sample, bool) & ~np.asarray(pore, bool))
+    step = max(1, int(np.ceil(max(solid.shape) / max_side)))
+    solid = np.pad(solid[::step, ::step, ::step], 1).astype(np.float32)  # closed cut faces
+    if solid.max() == 0:
+        return None
+    vs = np.asarray(voxel_size, float) * step
+    grid = pv.ImageData(dimensions=solid.shape[::-1], spacing=tuple(vs[::-1] * 1e3))
+    grid.point_data["solid"] = solid.ravel(order="C")
+    surf = grid.contour([0.5], scalars="solid")
+    if surf.n_points == 0:
+        return None
+    surf["height (mm)"] = surf.points[:, 2]
+    try:
+        pl = pv.Plotter(off_screen=True, window_size=(520, 480))
+        pl.add_mesh(surf, scalars="height (mm)", cmap="viridis", smooth_shading=True,
+                    scalar_bar_args={"title": "height (mm)", "vertical": True})
+        pl.camera_position = "iso"
+        img = pl.screenshot(return_img=True)
+        pl.close()
+    except Exception:  # no off-screen OpenGL on this machine
+        return None
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.8))
+    ax.imshow(img)
+    ax.axis("off")
+    return _png(fig)
+
+
 def collect(result_dir):
     """Read the permeability JSONs, profiles and stage timings of a result folder.
 
@@ -159,6 +199,20 @@ def build_report(result_dir, out, title=None):
         ax.legend(fontsize=8)
         plt.setp(ax.get_xticklabels(), rotation=20, ha="right")
         figs.append(("Permeability against Kozeny-Carman (d = Sauter mean diameter)", _png(fig)))
+
+    from .profiles_io import load_bed
+
+    d = Path(result_dir)
+    for name, f in [("truth", d / "truth.nc"), ("xmt", d / "seg.h5")] + [
+            (p.stem, p) for p in sorted(d.glob("bed_*.nc"))]:
+        if f.exists():
+            try:
+                bed = load_bed(f)
+            except Exception:  # a picture is not worth failing the report
+                continue
+            png = render_bed(bed.pore, bed.sample, bed.voxel_size)
+            if png:
+                figs.append((f"3-D view: {LABELS.get(name, name)} ({f.name})", png))
 
     t_rows = [[html.escape(s), f"{v:.1f}"] for s, v in sorted(data["timings"].items())]
     title = title or f"lbdem validation report: {Path(result_dir).name}"
