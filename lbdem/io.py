@@ -3,19 +3,59 @@
 Public API
 ----------
 read_stack      any supported CT format -> ``xarray.DataArray`` [z, y, x]
+stack_format    which reader :func:`read_stack` would use for a path
 as_dataarray    numpy array + voxel size -> DataArray with metre coordinates
 atomic_path     context manager: write to a temporary name, rename on success
 write_netcdf    Dataset/DataArray -> NetCDF4 (h5netcdf engine), atomically
-write_tiff      3-D array -> multi-page ImageJ TIFF with voxel size, atomically
+write_hdf5      dict of arrays (nested dicts = groups) -> HDF5, atomically
+write_tiff      3-D array -> multi-page TIFF with voxel size, atomically
+iter_slabs      iterate over a (memory-mapped or lazy) stack in z-slabs of bounded size
 
 Conventions: dims ``("z", "y", "x")``; voxel i's centre at ``origin + (i + 0.5) * d``;
-attrs ``voxel_size = (dz, dy, dx)`` in m, ``units = "m"`` for the coordinates.
+attrs ``voxel_size = (dz, dy, dx)`` in m, ``units = "m"`` for the coordinates and the
+voxel size.
+
+Formats read by :func:`read_stack`
+----------------------------------
+=====================  ===================================================================
+multi-page TIFF        ``.tif``/``.tiff``; voxel size from ImageJ metadata (``spacing``,
+                       X/Y resolution, ``unit``), OME-XML ``PhysicalSize*``, a tifffile
+                       JSON description with ``voxel_size`` (as :func:`write_tiff` writes
+                       for dtypes ImageJ cannot hold), or a centimetre/inch resolution tag.
+                       Memory-mapped when uncompressed and contiguous.
+2-D TIFF slices        a folder, or a glob such as ``"scan/slice_*.tif"``; natural sort
+                       (``slice_2`` before ``slice_10``); every slice must have the same
+                       shape and dtype.
+RAW                    ``.raw``/``.bin``/``.vol``/``.dat`` (or any other name when
+                       ``shape`` is given) with ``shape``, ``dtype`` and ``byte_order``;
+                       memory-mapped (no copy), size checked against shape x dtype.
+MetaImage              ``.mhd`` header (+ RAW data file) or ``.mha``; ``ElementSpacing`` is
+                       read in mm (the ITK convention).
+HDF5                   ``.h5``/``.hdf5``/``.hdf``; dataset path; voxel size from the attrs
+                       ``voxel_size``, ``element_size_um`` (um), ``spacing`` or
+                       ``pixel_size`` on the dataset or a parent group (unit from
+                       ``voxel_size_units``/``spacing_units``/``units``/``unit``, else m).
+                       Memory-mapped when contiguous and uncompressed.
+NetCDF                 ``.nc``/``.nc4``/``.cdf``; variable name; attrs as written by
+                       :func:`write_netcdf`; booleans restored; read lazily.
+NumPy                  ``.npy``, memory-mapped; voxel size from the caller or a JSON
+                       sidecar ``<file>.json`` / ``<stem>.json`` with ``{"voxel_size": ...}``
+                       (m, or with ``"units"``).
+=====================  ===================================================================
+
+Voxel size: the caller's value wins; else the file's metadata; else an
+:class:`~lbdem.errors.InputError` saying how to pass it.  Where a file knows only the
+in-plane pixel size (2-D slices, a TIFF resolution tag) the voxel is taken as cubic
+(dz = dx) and ``attrs["voxel_size_source"]`` says so.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob as _glob
+import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -25,26 +65,82 @@ from .errors import InputError
 
 DIMS = ("z", "y", "x")
 
+#: bytes per slab when scanning big stacks (finite check, min/max, histograms)
+SLAB_BYTES = 64 * 2**20
+
+_TIFF = {".tif", ".tiff"}
+_H5 = {".h5", ".hdf5", ".hdf", ".he5"}
+_NC = {".nc", ".nc4", ".netcdf", ".cdf"}
+_NPY = {".npy"}
+_RAW = {".raw", ".bin", ".vol", ".dat"}
+_MHD = {".mhd", ".mha"}
+
+# length units -> metres (keys lower case)
+_UNITS = {
+    "m": 1.0, "meter": 1.0, "metre": 1.0, "meters": 1.0, "metres": 1.0,
+    "cm": 1e-2, "centimeter": 1e-2, "centimetre": 1e-2,
+    "mm": 1e-3, "millimeter": 1e-3, "millimetre": 1e-3,
+    "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "micron": 1e-6, "microns": 1e-6,
+    "micrometer": 1e-6, "micrometre": 1e-6, "micrometers": 1e-6, "micrometres": 1e-6,
+    "nm": 1e-9, "nanometer": 1e-9, "nanometre": 1e-9,
+    "inch": 0.0254, "in": 0.0254,
+}
+
+# attrs that belong to the HDF5/NetCDF machinery, not to the image
+_INTERNAL_ATTRS = {"DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME", "_Netcdf4Dimid",
+                   "_Netcdf4Coordinates", "_nc3_strict", "dtype_bool", "coordinates"}
+
+
+def _unit_factor(unit):
+    """Metres per ``unit`` (a length unit name), or None when not a length unit."""
+    if unit is None:
+        return None
+    if isinstance(unit, bytes):
+        unit = unit.decode("utf-8", "replace")
+    u = str(unit).strip().replace("\\u00B5", "µ").replace("\\u00b5", "µ").lower()
+    return _UNITS.get(u)
+
 
 def normalise_voxel_size(voxel_size, name="voxel_size"):
     """Return ``(dz, dy, dx)`` in metres from a scalar or a 3-sequence.
 
+    Parameters
+    ----------
+    voxel_size : float, sequence of 1 or 3 floats, or None
+        Voxel size in m; one value means isotropic.
+    name : str
+        How the value is named in error messages (e.g. ``"--voxel-size"``).
+
+    Returns
+    -------
+    tuple of 3 floats or None
+
     Raises
     ------
     InputError
-        If a value is not positive and finite, or the length is not 1 or 3.
+        If a value is not positive and finite, larger than 1 m, or the length is
+        not 1 or 3.
+
+    Examples
+    --------
+    >>> normalise_voxel_size(5e-6)
+    (5e-06, 5e-06, 5e-06)
     """
     if voxel_size is None:
         return None
-    vs = np.atleast_1d(np.asarray(voxel_size, dtype=float)).ravel()
+    try:
+        vs = np.atleast_1d(np.asarray(voxel_size, dtype=float)).ravel()
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be numbers (in m), got {voxel_size!r}") from None
     if vs.size == 1:
         vs = np.repeat(vs, 3)
     if vs.size != 3:
         raise InputError(f"{name} must be one value or three (dz dy dx) in m, got {vs.size} values")
     if not np.all(np.isfinite(vs)) or np.any(vs <= 0):
-        raise InputError(f"{name} must be positive and finite (in m), got {tuple(vs)}")
+        raise InputError(f"{name} must be positive and finite (in m), got {tuple(vs.tolist())}")
     if np.any(vs > 1.0):
-        raise InputError(f"{name}={tuple(vs)} m looks like micrometres or millimetres; give metres (e.g. 5e-6)")
+        raise InputError(f"{name}={tuple(vs.tolist())} m looks like micrometres or millimetres; "
+                         "give metres (e.g. 5e-6)")
     return tuple(float(v) for v in vs)
 
 
@@ -54,6 +150,7 @@ def as_dataarray(array, voxel_size, *, name=None, origin=(0.0, 0.0, 0.0), attrs=
     Parameters
     ----------
     array : array_like, 3-D, indexed [z, y, x]
+        Kept as is (a ``np.memmap`` stays memory-mapped).
     voxel_size : float or (dz, dy, dx), m
     name : str, optional
     origin : (z0, y0, x0), m
@@ -65,20 +162,38 @@ def as_dataarray(array, voxel_size, *, name=None, origin=(0.0, 0.0, 0.0), attrs=
     Returns
     -------
     xarray.DataArray
+        dims ``("z", "y", "x")``, coordinates in m, attrs ``voxel_size`` (m),
+        ``units = "m"`` and ``origin`` (m).
+
+    Examples
+    --------
+    >>> da = as_dataarray(np.zeros((2, 3, 4)), 1e-3)
+    >>> float(da.x[0]), da.attrs["voxel_size"]
+    (0.0005, (0.001, 0.001, 0.001))
     """
     import xarray as xr
 
     arr = array if hasattr(array, "shape") else np.asarray(array)
     if arr.ndim != 3:
         raise InputError(f"expected a 3-D image [z, y, x], got shape {arr.shape}")
+    if isinstance(arr, xr.DataArray):
+        arr = arr.variable
+    if isinstance(arr, xr.Variable):  # e.g. lazily loaded NetCDF data: keep it lazy
+        arr = arr.copy(deep=False)
+        arr.dims = DIMS
+        arr.attrs = {}
     vs = normalise_voxel_size(voxel_size)
+    if vs is None:
+        raise InputError("as_dataarray needs voxel_size (m)")
+    origin = tuple(float(o) for o in np.broadcast_to(np.asarray(origin, dtype=float), (3,)))
     coords = {
         d: (d, origin[k] + (np.arange(arr.shape[k]) + 0.5) * vs[k], {"units": "m"})
         for k, d in enumerate(DIMS)
     }
-    a = {"voxel_size": vs, "units": "m", "origin": tuple(float(o) for o in origin)}
+    a = {}
     if attrs:
         a.update(attrs)
+    a.update({"voxel_size": vs, "units": "m", "origin": origin})
     return xr.DataArray(arr, dims=DIMS, coords=coords, name=name, attrs=a)
 
 
@@ -88,6 +203,17 @@ def atomic_path(path):
 
     An exception (or interruption) inside the block removes the temporary file, so
     a file at ``path`` is either the previous complete one or the new complete one.
+    The temporary name starts with a dot and ends in ``.tmp``, so that globs such
+    as ``*.nc`` never pick up a half-written file.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_path(d / "out.txt") as tmp:
+    ...     _ = tmp.write_text("done")
+    >>> (d / "out.txt").read_text()
+    'done'
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -106,65 +232,971 @@ def _clean_attrs(attrs):
     """NetCDF attributes must be numbers, strings or 1-D arrays; convert the rest."""
     out = {}
     for k, v in attrs.items():
-        if isinstance(v, bool) or isinstance(v, np.bool_):
+        if isinstance(v, (bool, np.bool_)):
             out[k] = int(v)
         elif isinstance(v, (tuple, list)):
             out[k] = np.asarray(v)
         elif isinstance(v, dict):
-            import json
-
-            out[k] = json.dumps(v)
+            out[k] = json.dumps(v, default=str)
         elif v is None:
             out[k] = "None"
+        elif isinstance(v, Path):
+            out[k] = str(v)
         else:
             out[k] = v
     return out
 
 
-def write_netcdf(obj, path):
-    """Write a DataArray or Dataset to NetCDF4 (HDF5-based) atomically.
+def write_netcdf(obj, path, *, compress=False):
+    """Write a DataArray or Dataset to NetCDF4 (HDF5-based, h5netcdf engine) atomically.
 
-    Attributes that NetCDF cannot hold (bools, dicts, None) are converted (bools to
-    int, dicts to JSON strings).  Boolean variables are stored as uint8 with
-    ``dtype_bool = 1`` so that :func:`read_stack` restores them.
+    Parameters
+    ----------
+    obj : xarray.DataArray or xarray.Dataset
+        A DataArray is stored as the variable ``obj.name`` (``"data"`` when unnamed).
+    path : str or Path
+    compress : bool
+        zlib level 1 with shuffle for every array of more than 64 KiB (label and
+        boolean volumes shrink ~10-50x; reading them is then not memory-mapped).
+
+    Returns
+    -------
+    Path
+
+    Notes
+    -----
+    Attributes that NetCDF cannot hold are converted (bools to int, dicts to JSON
+    strings, None to ``"None"``, tuples to arrays).  Boolean variables use xarray's
+    own encoding (int8 with attribute ``dtype = "bool"``), which xarray and
+    :func:`read_stack` restore to bool.
     """
     import xarray as xr
 
     ds = obj.to_dataset(name=obj.name or "data") if isinstance(obj, xr.DataArray) else obj.copy()
     ds.attrs = _clean_attrs(ds.attrs)
+    encoding = {}
     for v in list(ds.variables):
         var = ds[v]
-        attrs = _clean_attrs(var.attrs)
-        if var.dtype == bool:
-            ds[v] = var.astype(np.uint8)
-            attrs["dtype_bool"] = 1
-        ds[v].attrs = attrs
+        ds[v].attrs = _clean_attrs(var.attrs)
+        if compress and var.ndim >= 1 and var.size * var.dtype.itemsize > 65536:
+            encoding[v] = {"zlib": True, "complevel": 1, "shuffle": True}
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+        ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding or None)
+    return Path(path)
+
+
+def _h5_attr_value(v):
+    """Convert a Python value to something h5py stores as an attribute."""
+    import h5py
+
+    if isinstance(v, dict):
+        return json.dumps(v, default=str)
+    if v is None:
+        return "None"
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, (list, tuple)) and v and all(isinstance(e, str) for e in v):
+        return np.array(v, dtype=h5py.string_dtype())
+    if isinstance(v, (list, tuple)):
+        return np.asarray(v)
+    return v
+
+
+def _h5_data(value):
+    """Array (and its attrs) from a DataArray or array-like, ready for h5py."""
+    import h5py
+
+    attrs = {}
+    if hasattr(value, "dims") and hasattr(value, "attrs") and hasattr(value, "values"):
+        attrs = dict(value.attrs)
+        value = value.values
+    arr = np.asarray(value)
+    if arr.dtype.kind == "U":
+        arr = arr.astype(h5py.string_dtype())
+    elif arr.dtype.kind == "O" and arr.size and all(isinstance(e, str) for e in arr.ravel()):
+        arr = arr.astype(h5py.string_dtype())
+    elif arr.dtype.kind in "OcV" and arr.dtype.names is None:
+        raise InputError(f"write_hdf5 cannot store arrays of type {arr.dtype}")
+    return arr, attrs
+
+
+def _write_h5_items(group, items, vs, compression, level):
+    for name, value in items.items():
+        if isinstance(value, dict):
+            _write_h5_items(group.require_group(str(name)), value, vs, compression, level)
+            continue
+        arr, attrs = _h5_data(value)
+        kw = {}
+        if compression and arr.ndim >= 1 and arr.nbytes > 65536 and arr.dtype.kind != "O":
+            kw = {"compression": compression, "shuffle": True, "chunks": True}
+            if compression == "gzip":
+                kw["compression_opts"] = level
+        ds = group.create_dataset(str(name), data=arr, **kw)
+        if arr.ndim == 3 and "voxel_size" not in attrs and vs is not None:
+            attrs.update({"voxel_size": vs, "units": "m"})
+        if arr.ndim == 3 and "voxel_size" in attrs:
+            v = normalise_voxel_size(attrs["voxel_size"])
+            attrs.setdefault("units", "m")
+            attrs["element_size_um"] = tuple(x * 1e6 for x in v)  # Fiji / ilastik convention
+        for k, v in attrs.items():
+            ds.attrs[str(k)] = _h5_attr_value(v)
+
+
+def write_hdf5(path, datasets, attrs=None, voxel_size=None, *, compression="gzip", level=4):
+    """Write arrays to an HDF5 file atomically, with voxel size and units.
+
+    Parameters
+    ----------
+    path : str or Path
+    datasets : dict
+        ``name -> array``; a value may be a numpy array (any shape, numeric, bool,
+        string or structured dtype), an ``xarray.DataArray`` (its attrs go to the
+        dataset, e.g. the ``voxel_size`` that :func:`as_dataarray` sets) or a nested
+        dict, which becomes an HDF5 group (e.g. ``{"grains": {"0001": {"sdf": a}}}``
+        gives ``/grains/0001/sdf``).  Names may also contain ``/``.
+    attrs : dict, optional
+        Attributes of the root group (dicts are stored as JSON strings).
+    voxel_size : float or (dz, dy, dx), m, optional
+        Stored on the root (``voxel_size``, ``units = "m"``) and on every 3-D dataset
+        that has none of its own; 3-D datasets also get ``element_size_um`` (um,
+        z y x), which Fiji's HDF5 reader and ilastik understand.
+    compression : {"gzip", "lzf", None}
+        Filter for arrays of more than 64 KiB (with shuffle, chunked). Use None for
+        datasets that :func:`read_stack` should memory-map.
+    level : int
+        gzip level (1 fast .. 9 small).
+
+    Returns
+    -------
+    Path
+
+    Notes
+    -----
+    h5py stores bool arrays as an HDF5 enum that reads back as bool.  The file
+    appears at ``path`` only when complete (see :func:`atomic_path`); a failure
+    leaves any previous file untouched.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "seg.h5"
+    >>> _ = write_hdf5(p, {"labels": np.zeros((2, 3, 4), np.int32)}, {"method": "otsu"}, 5e-6)
+    >>> read_stack(p).attrs["voxel_size"]
+    (5e-06, 5e-06, 5e-06)
+    """
+    import h5py
+
+    vs = normalise_voxel_size(voxel_size)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            if vs is not None:
+                f.attrs["voxel_size"] = vs
+                f.attrs["units"] = "m"
+            for k, v in (attrs or {}).items():
+                f.attrs[str(k)] = _h5_attr_value(v)
+            _write_h5_items(f, datasets, vs, compression, level)
     return Path(path)
 
 
 def write_tiff(path, array, voxel_size, *, metadata=None):
-    """Write a 3-D array [z, y, x] as a multi-page ImageJ TIFF, atomically.
+    """Write a 3-D array [z, y, x] as a multi-page TIFF with its voxel size, atomically.
 
-    The voxel size is stored in ImageJ form (``spacing`` for z, X/Y resolution, unit
-    micron), which ImageJ/Fiji, tifffile and :func:`read_stack` read back.
-    ``metadata`` (a dict of JSON-able values) is stored in the ImageJ ``Info`` field.
+    uint8, uint16, int16 and float32 images are written as ImageJ hyperstacks
+    (``spacing`` for z, X/Y resolution, unit micron), which ImageJ/Fiji, tifffile and
+    :func:`read_stack` read back.  Other dtypes (bool, int32, float64, ...), which
+    ImageJ cannot hold, are written as a plain TIFF with a tifffile JSON description
+    holding ``voxel_size`` (m) and a centimetre resolution tag; bool is stored as
+    uint8 0/1 and restored by :func:`read_stack`.
+
+    Parameters
+    ----------
+    path : str or Path
+    array : array_like, 3-D
+    voxel_size : float or (dz, dy, dx), m
+    metadata : dict, optional
+        JSON-able values, stored in the ImageJ ``Info`` field (or the JSON
+        description), and returned by :func:`read_stack` as ``attrs["metadata"]``.
+
+    Returns
+    -------
+    Path
     """
-    import json
-
     import tifffile
 
     vs = normalise_voxel_size(voxel_size)
+    if vs is None:
+        raise InputError("write_tiff needs voxel_size (m)")
     arr = np.asarray(array)
     if arr.ndim != 3:
         raise InputError(f"write_tiff expects a 3-D array, got shape {arr.shape}")
     um = [v * 1e6 for v in vs]
-    ij = {"spacing": um[0], "unit": "micron", "axes": "ZYX"}
-    if metadata:
-        ij["Info"] = json.dumps(metadata, default=str)
     with atomic_path(path) as tmp:
-        tifffile.imwrite(
-            tmp, arr, imagej=True, resolution=(1.0 / um[2], 1.0 / um[1]), metadata=ij
-        )
+        if arr.dtype in (np.uint8, np.uint16, np.int16, np.float32):
+            ij = {"spacing": um[0], "unit": "micron", "axes": "ZYX"}
+            if metadata:
+                ij["Info"] = json.dumps(metadata, default=str)
+            tifffile.imwrite(tmp, arr, imagej=True, resolution=(1.0 / um[2], 1.0 / um[1]),
+                             metadata=ij)
+        else:
+            md = {"axes": "ZYX", "voxel_size": list(vs), "units": "m"}
+            if arr.dtype == bool:
+                arr = arr.astype(np.uint8)
+                md["dtype"] = "bool"
+            if metadata:
+                md["metadata"] = json.loads(json.dumps(metadata, default=str))
+            tifffile.imwrite(tmp, arr, metadata=md, resolution=(1e-2 / vs[2], 1e-2 / vs[1]),
+                             resolutionunit="CENTIMETER")
     return Path(path)
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def _natural_key(path):
+    """Sort key: ``slice_2`` before ``slice_10`` (digit runs compared as numbers)."""
+    parts = re.split(r"(\d+)", Path(path).name)
+    return [(0, int(p), "") if p.isdigit() else (1, 0, p.lower()) for p in parts]
+
+
+def _is_glob(s):
+    return any(c in s for c in "*?[")
+
+
+def stack_format(path, shape=None):
+    """Name of the reader :func:`read_stack` uses for ``path``.
+
+    Returns one of ``"tiff"``, ``"slices"``, ``"raw"``, ``"mhd"``, ``"hdf5"``,
+    ``"netcdf"``, ``"npy"``.
+
+    Raises
+    ------
+    InputError
+        For a missing file or folder, or an unknown format.
+    """
+    s = str(path)
+    if _is_glob(s) and not Path(s).exists():
+        return "slices"
+    p = Path(s)
+    if not p.exists():
+        raise InputError(f"{s}: no such file or folder")
+    if p.is_dir():
+        return "slices"
+    suf = p.suffix.lower()
+    if suf in _TIFF:
+        return "tiff"
+    if suf in _H5:
+        return "hdf5"
+    if suf in _NC:
+        return "netcdf"
+    if suf in _NPY:
+        return "npy"
+    if suf in _MHD:
+        return "mhd"
+    if suf in _RAW or shape is not None:
+        return "raw"
+    # sniff the content of an unnamed file
+    with open(p, "rb") as f:
+        head = f.read(8)
+    if head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+        return "tiff"
+    if head == b"\x89HDF\r\n\x1a\n":
+        return "hdf5"
+    if head[:3] == b"CDF":
+        return "netcdf"
+    if head[:6] == b"\x93NUMPY":
+        return "npy"
+    raise InputError(
+        f"{s}: unknown format '{p.suffix or '(no extension)'}'; lbdem reads TIFF (.tif), "
+        "a folder or glob of TIFF slices, RAW (.raw with --shape and --dtype), MetaImage "
+        "(.mhd), HDF5 (.h5), NetCDF (.nc) and NumPy (.npy)")
+
+
+class _Opened:
+    """What a format reader found: data plus metadata (internal)."""
+
+    def __init__(self, data, *, voxel_size=None, vs_source=None, name=None, attrs=None,
+                 origin=None, dataset=None, is_bool=False, files=None):
+        self.data = data
+        self.voxel_size = voxel_size  # (dz, dy, dx) m or None
+        self.vs_source = vs_source
+        self.name = name
+        self.attrs = attrs or {}
+        self.origin = origin
+        self.dataset = dataset
+        self.is_bool = is_bool  # stored as integers but meant as bool
+        self.files = files
+
+
+def _squeeze_to_3d(shape, src, what="image"):
+    """Drop singleton axes until 3-D; error if not possible."""
+    shape = tuple(int(n) for n in shape)
+    if len(shape) == 3:
+        return shape
+    if len(shape) > 3:
+        sq = tuple(n for n in shape if n != 1)
+        if len(sq) == 3:
+            return sq
+        if len(sq) < 3:  # e.g. (1, 1, Y, X): singleton z kept
+            return (1,) * (3 - len(sq)) + sq
+    hint = ""
+    if len(shape) == 2:
+        hint = "; for a stack of 2-D slices pass their folder or a glob such as 'dir/*.tif'"
+    raise InputError(f"{src}: {what} has shape {shape}, but a CT stack must be 3-D [z, y, x]{hint}")
+
+
+def _scaled(values, factor):
+    try:
+        return tuple(float(v) * factor for v in np.atleast_1d(np.asarray(values, dtype=float)).ravel())
+    except (TypeError, ValueError):
+        return None
+
+
+# --- TIFF ---
+
+
+def _tiff_voxel_size(tif, page, ndim_file):
+    """(voxel_size or None, source) from ImageJ, OME, JSON description or resolution tags."""
+    ij = tif.imagej_metadata if tif.is_imagej else None
+    xres = yres = None
+    try:
+        xres, yres = page.resolution
+    except Exception:  # noqa: BLE001 - missing or odd tags
+        pass
+    # 1. ImageJ
+    if ij:
+        f = _unit_factor(ij.get("unit"))
+        if f is not None and xres and yres:
+            dx, dy = f / xres, f / yres
+            if ndim_file >= 3 and int(ij.get("images", 1)) > 1:
+                # ImageJ's own default for a missing spacing is 1 unit
+                dz = float(ij.get("spacing", 1.0)) * f
+                return (dz, dy, dx), "ImageJ metadata"
+            return (dx, dy, dx), "ImageJ resolution (in-plane); dz assumed = dx"
+    # 2. OME-XML
+    if tif.is_ome and tif.ome_metadata:
+        vs = _ome_voxel_size(tif.ome_metadata)
+        if vs is not None:
+            return vs
+    # 3. tifffile JSON description (write_tiff for non-ImageJ dtypes)
+    sm = tif.shaped_metadata if tif.is_shaped else None
+    if sm and isinstance(sm[0], dict) and "voxel_size" in sm[0]:
+        f = _unit_factor(sm[0].get("units", "m"))
+        vs = _scaled(sm[0]["voxel_size"], f if f is not None else 1.0)
+        if vs is not None:
+            return vs, "TIFF description (voxel_size)"
+    # 4. plain resolution tags, when their unit is a length (not the 72/96/300 dpi defaults)
+    try:
+        runit = int(page.resolutionunit)
+    except Exception:  # noqa: BLE001
+        runit = 1
+    if xres and yres and runit in (2, 3):
+        if runit == 2 and round(xres) in (72, 96, 150, 300, 600) and abs(xres - round(xres)) < 1e-9:
+            return None, None
+        f = 0.0254 if runit == 2 else 0.01
+        dx, dy = f / xres, f / yres
+        return (dx, dy, dx), "TIFF resolution tag (in-plane); dz assumed = dx"
+    return None, None
+
+
+def _ome_voxel_size(xml):
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError:
+        return None
+    for el in root.iter():
+        if el.tag.endswith("Pixels"):
+            vals = []
+            for ax in "ZYX":
+                v = el.get(f"PhysicalSize{ax}")
+                f = _unit_factor(el.get(f"PhysicalSize{ax}Unit", "µm"))
+                vals.append(None if v is None or f is None else float(v) * f)
+            if vals[1] is None or vals[2] is None:
+                return None
+            if vals[0] is None:
+                return (vals[2], vals[1], vals[2]), "OME metadata (in-plane); dz assumed = dx"
+            return tuple(vals), "OME metadata"
+    return None
+
+
+def _tiff_info_metadata(tif):
+    """The JSON dict stored by :func:`write_tiff` (ImageJ Info or description), or None."""
+    md = None
+    if tif.is_imagej and tif.imagej_metadata and "Info" in tif.imagej_metadata:
+        with contextlib.suppress(ValueError, TypeError):
+            md = json.loads(tif.imagej_metadata["Info"])
+    elif tif.is_shaped and tif.shaped_metadata:
+        md = tif.shaped_metadata[0].get("metadata")
+    return md if isinstance(md, dict) else None
+
+
+def _open_tiff(path, mmap=True):
+    import tifffile
+
+    src = str(path)
+    try:
+        tif = tifffile.TiffFile(src)
+    except Exception as exc:  # noqa: BLE001 - corrupt file
+        raise InputError(f"{src}: not a readable TIFF ({exc})") from None
+    with tif:
+        if not tif.series:
+            raise InputError(f"{src}: TIFF contains no image")
+        s = tif.series[0]
+        shape3 = _squeeze_to_3d(s.shape, src, "TIFF image")
+        vs, vsrc = _tiff_voxel_size(tif, tif.pages[0], len([n for n in s.shape if n != 1]) + 1
+                                    if len(s.shape) >= 3 else 2)
+        md = _tiff_info_metadata(tif)
+        is_bool = bool(tif.is_shaped and tif.shaped_metadata
+                       and tif.shaped_metadata[0].get("dtype") == "bool")
+        data = None
+        if mmap and s.dataoffset is not None:
+            with contextlib.suppress(Exception):
+                data = tifffile.memmap(src, series=0, mode="r")
+        if data is None:
+            data = s.asarray()
+    data = data.reshape(shape3)
+    attrs = {"metadata": md} if md else {}
+    return _Opened(data, voxel_size=vs, vs_source=vsrc, name=Path(src).stem, attrs=attrs,
+                   is_bool=is_bool)
+
+
+def _list_slices(spec):
+    s = str(spec)
+    p = Path(s)
+    if p.is_dir():
+        files = [f for f in p.iterdir()
+                 if f.is_file() and f.suffix.lower() in _TIFF and not f.name.startswith(".")]
+        if not files:
+            others = sorted(f.name for f in p.iterdir() if f.is_file())[:3]
+            extra = f" (found e.g. {', '.join(others)})" if others else " (folder is empty)"
+            raise InputError(f"{s}: empty stack: no TIFF slices (*.tif, *.tiff) in this folder{extra}")
+    else:
+        files = [Path(f) for f in _glob.glob(s) if Path(f).is_file()]
+        if not files:
+            raise InputError(f"{s}: empty stack: no file matches this pattern")
+        bad = [f for f in files if f.suffix.lower() not in _TIFF]
+        if bad:
+            raise InputError(f"{bad[0]}: slices must be TIFF files (.tif, .tiff); narrow the pattern {s!r}")
+    return sorted(files, key=_natural_key)
+
+
+def _open_slices(spec):
+    import tifffile
+
+    files = _list_slices(spec)
+    first = files[0]
+    try:
+        with tifffile.TiffFile(first) as tif:
+            s = tif.series[0]
+            a0 = s.asarray()
+            vs, vsrc = _tiff_voxel_size(tif, tif.pages[0], 2)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"{first}: not a readable TIFF slice ({exc})") from None
+    a0 = np.squeeze(a0)
+    if a0.ndim != 2:
+        raise InputError(f"{first}: slice has shape {np.shape(a0)}; each slice must be a 2-D image")
+    out = np.empty((len(files),) + a0.shape, dtype=a0.dtype)
+    out[0] = a0
+    for i, f in enumerate(files[1:], start=1):
+        try:
+            a = np.squeeze(tifffile.imread(f))
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(f"{f}: not a readable TIFF slice ({exc})") from None
+        if a.shape != a0.shape:
+            raise InputError(f"{f}: slice shape {a.shape} differs from {a0.shape} of the first "
+                             f"slice {first.name}; all slices must have the same shape")
+        if a.dtype != a0.dtype:
+            raise InputError(f"{f}: slice dtype {a.dtype} differs from {a0.dtype} of the first "
+                             f"slice {first.name}; all slices must have the same dtype")
+        out[i] = a
+    name = re.sub(r"[_\-. ]*\d+$", "", first.stem) or first.stem
+    return _Opened(out, voxel_size=vs, vs_source=vsrc, name=name, files=[str(f) for f in files],
+                   attrs={"n_slices": len(files), "first_slice": str(first),
+                          "last_slice": str(files[-1])})
+
+
+# --- RAW / MetaImage ---
+
+
+def _raw_dtype(dtype, byte_order, src):
+    if dtype is None:
+        raise InputError(f"{src}: a RAW file needs its element type: pass --dtype "
+                         "(uint8, uint16, int16, float32, ...) and --shape Z Y X")
+    if byte_order not in ("little", "big"):
+        raise InputError(f"byte_order must be 'little' or 'big', got {byte_order!r}")
+    try:
+        dt = np.dtype(dtype)
+    except TypeError:
+        raise InputError(f"--dtype {dtype!r} is not a numpy element type (e.g. uint8, uint16, "
+                         "int16, float32)") from None
+    want = "<" if byte_order == "little" else ">"
+    if dt.itemsize > 1 and dt.byteorder in "<>" and dt.byteorder != want and isinstance(dtype, str) \
+            and dtype[:1] in "<>":
+        raise InputError(f"--dtype {dtype!r} contradicts --byte-order {byte_order}")
+    return dt.newbyteorder(want) if dt.itemsize > 1 else dt
+
+
+def _memmap_raw(file, shape, dt, offset, src):
+    if shape is None:
+        raise InputError(f"{src}: a RAW file needs its shape: pass --shape Z Y X (voxels) "
+                         "and --dtype")
+    shape = tuple(int(n) for n in shape)
+    if len(shape) != 3 or any(n < 0 for n in shape):
+        raise InputError(f"--shape must be three non-negative integers Z Y X, got {shape}")
+    _check_dtype(dt, src)
+    expected = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+    actual = os.path.getsize(file) - offset
+    if expected == 0 or actual == 0:
+        raise InputError(f"{src}: empty stack (shape {shape}, {actual} bytes of data)")
+    if actual != expected:
+        hint = ""
+        n = int(np.prod(shape, dtype=np.int64))
+        if actual % n == 0 and actual // n in (1, 2, 4, 8):
+            hint = f"; {actual // n} bytes per voxel would fit: check --dtype"
+        raise InputError(f"{src}: RAW size mismatch: shape {shape} x {dt.name} ({dt.itemsize} "
+                         f"bytes) needs {expected} bytes, the file has {actual}{hint}")
+    return np.memmap(file, dtype=dt, mode="r", shape=shape, offset=offset)
+
+
+def _open_raw(path, shape, dtype, byte_order):
+    src = str(path)
+    dt = _raw_dtype(dtype, byte_order, src)
+    data = _memmap_raw(path, shape, dt, 0, src)
+    return _Opened(data, name=Path(src).stem)
+
+
+_MET_TYPES = {"MET_UCHAR": "u1", "MET_CHAR": "i1", "MET_USHORT": "u2", "MET_SHORT": "i2",
+              "MET_UINT": "u4", "MET_INT": "i4", "MET_ULONG": "u8", "MET_LONG": "i8",
+              "MET_ULONG_LONG": "u8", "MET_LONG_LONG": "i8", "MET_FLOAT": "f4",
+              "MET_DOUBLE": "f8"}
+
+
+def _open_mhd(path):
+    src = str(path)
+    header = {}
+    with open(path, "rb") as f:
+        raw = f.read(65536)
+    text_end = len(raw)
+    pos = 0
+    for line in raw.split(b"\n"):
+        pos += len(line) + 1
+        txt = line.decode("latin-1").strip()
+        if "=" in txt:
+            k, v = (t.strip() for t in txt.split("=", 1))
+            header[k] = v
+            if k == "ElementDataFile":
+                text_end = pos
+                break
+    try:
+        ndims = int(header.get("NDims", 3))
+        dims = [int(v) for v in header["DimSize"].split()]  # x y z
+        etype = header["ElementType"]
+        datafile = header["ElementDataFile"]
+    except (KeyError, ValueError):
+        raise InputError(f"{src}: not a MetaImage header (needs NDims, DimSize, ElementType, "
+                         "ElementDataFile)") from None
+    if ndims != 3 or len(dims) != 3:
+        raise InputError(f"{src}: MetaImage has {ndims} dimensions, but a CT stack must be 3-D")
+    if etype not in _MET_TYPES:
+        raise InputError(f"{src}: unsupported MetaImage ElementType {etype}")
+    if header.get("CompressedData", "False").lower() == "true":
+        raise InputError(f"{src}: compressed MetaImage data are not supported; save uncompressed")
+    msb = header.get("BinaryDataByteOrderMSB", header.get("ElementByteOrderMSB", "False"))
+    dt = _raw_dtype(_MET_TYPES[etype], "big" if msb.lower() == "true" else "little", src)
+    if datafile == "LOCAL":
+        file, offset = path, text_end
+    else:
+        file = Path(path).parent / datafile
+        if not file.exists():
+            raise InputError(f"{src}: its data file {file} does not exist")
+        offset = int(header.get("HeaderSize", 0))
+    data = _memmap_raw(file, (dims[2], dims[1], dims[0]), dt, offset, src)
+    vs = vsrc = None
+    sp = header.get("ElementSpacing") or header.get("ElementSize")
+    if sp:
+        v = _scaled(sp.split(), 1e-3)  # ITK convention: mm, order x y z
+        if v is not None and len(v) == 3:
+            vs, vsrc = (v[2], v[1], v[0]), "MetaImage ElementSpacing (mm)"
+    origin = None
+    off = header.get("Offset") or header.get("Origin") or header.get("Position")
+    if off and vs:
+        o = _scaled(off.split(), 1e-3)
+        if o is not None and len(o) == 3:  # MetaImage Offset = centre of the first voxel
+            origin = (o[2] - vs[0] / 2, o[1] - vs[1] / 2, o[0] - vs[2] / 2)
+    return _Opened(data, voxel_size=vs, vs_source=vsrc, name=Path(src).stem, origin=origin)
+
+
+# --- HDF5 / NetCDF ---
+
+
+def _choose_dataset(names, dataset, default_dataset, src, kind):
+    """Pick one name from the 3-D datasets/variables ``names``."""
+    flag = "--dataset NAME (dataset= in Python)"
+    if dataset is not None:
+        return dataset
+    if not names:
+        raise InputError(f"{src}: no 3-D {kind} in this file")
+    if default_dataset is not None:
+        for n in names:
+            if n == default_dataset or n.strip("/") == str(default_dataset).strip("/"):
+                return n
+    if len(names) == 1:
+        return names[0]
+    raise InputError(f"{src}: several 3-D {kind}s ({', '.join(names)}); choose one with {flag}")
+
+
+def _length_unit_attr(attrs, keys):
+    for k in keys:
+        if k in attrs:
+            f = _unit_factor(attrs[k])
+            if f is not None:
+                return f
+    return None
+
+
+def _voxel_size_from_attrs(attrs, where):
+    """(voxel_size, source) from a dict of attributes, or (None, None)."""
+    unit = _length_unit_attr(attrs, ("voxel_size_units", "voxel_size_unit", "units", "unit"))
+    for key in ("voxel_size", "voxel_size_m", "voxelsize", "spacing", "pixel_size",
+                "element_size_um"):
+        if key not in attrs:
+            continue
+        if key == "element_size_um":
+            f = 1e-6
+        elif key == "voxel_size_m":
+            f = 1.0
+        elif key == "spacing":
+            f = _length_unit_attr(attrs, ("spacing_units", "spacing_unit", "units", "unit"))
+        else:
+            f = unit
+        guessed = f is None
+        v = _scaled(attrs[key], 1.0 if f is None else f)
+        if v is None or len(v) not in (1, 3):
+            continue
+        if len(v) == 1:
+            v = v * 3
+        if guessed and max(v) > 1e-2:
+            return "unitless", f"attribute {key}={attrs[key]} on {where} has no length unit"
+        return tuple(v), f"attribute {key} on {where}" + (" (assumed m)" if guessed else "")
+    return None, None
+
+
+def _clean_read_attrs(attrs):
+    out = {}
+    for k, v in attrs.items():
+        if k in _INTERNAL_ATTRS or k.startswith("_"):
+            continue
+        if isinstance(v, bytes):
+            v = v.decode("utf-8", "replace")
+        if isinstance(v, str) and v.startswith("{") and v.endswith("}"):
+            with contextlib.suppress(ValueError):
+                v = json.loads(v)  # dicts stored as JSON by write_netcdf / write_hdf5
+        elif isinstance(v, np.ndarray):
+            v = tuple(x.decode() if isinstance(x, bytes) else x.item() if hasattr(x, "item") else x
+                      for x in v.ravel()) if v.ndim else v.item()
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
+    return out
+
+
+def _open_hdf5(path, dataset, default_dataset, mmap=True):
+    import h5py
+
+    src = str(path)
+    try:
+        f = h5py.File(src, "r")
+    except OSError as exc:
+        raise InputError(f"{src}: not a readable HDF5 file ({exc})") from None
+    names = []
+
+    def visit(n, o):
+        if isinstance(o, h5py.Dataset) and len(_nonsingleton(o.shape)) >= 3 and o.ndim >= 3:
+            names.append(n)
+
+    f.visititems(visit)
+    name = _choose_dataset(names, dataset, default_dataset, src, "dataset")
+    if name not in f or not isinstance(f[name], h5py.Dataset):
+        raise InputError(f"{src}: no dataset '{name}' (3-D datasets: {', '.join(names) or 'none'}); "
+                         "pass one with --dataset")
+    ds = f[name]
+    shape3 = _squeeze_to_3d(ds.shape, f"{src}:{name}", "dataset")
+    attrs = dict(ds.attrs)
+    is_bool = attrs.get("dtype") in ("bool", b"bool") or int(attrs.get("dtype_bool", 0) or 0) == 1
+    # voxel size: the dataset, then parent groups up to the root
+    vs = vsrc = None
+    obj = ds
+    while True:
+        vs, vsrc = _voxel_size_from_attrs(dict(obj.attrs), f"'{obj.name}'")
+        if vs is not None or obj.name == "/":
+            break
+        obj = obj.parent
+    data = None
+    if mmap and ds.compression is None and ds.chunks is None and ds.dtype.kind in "biuf" \
+            and ds.size > 0:
+        offset = ds.id.get_offset()
+        if offset is not None:
+            data = np.memmap(src, dtype=ds.dtype, mode="r", shape=shape3, offset=offset)
+    if data is None:
+        data = ds[()].reshape(shape3) if ds.size else np.empty(shape3, ds.dtype)
+    origin = attrs.get("origin")
+    f.close()
+    return _Opened(data, voxel_size=vs, vs_source=vsrc, name=name.split("/")[-1], dataset=name,
+                   attrs=_clean_read_attrs(attrs), origin=origin, is_bool=is_bool)
+
+
+def _nonsingleton(shape):
+    return [n for n in shape if n != 1]
+
+
+def _open_netcdf(path, dataset, default_dataset):
+    import xarray as xr
+
+    src = str(path)
+    try:
+        ds = xr.open_dataset(src, mask_and_scale=False, decode_times=False)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"{src}: not a readable NetCDF file ({exc})") from None
+    names = [str(n) for n, v in ds.data_vars.items() if len(_nonsingleton(v.shape)) >= 3]
+    name = _choose_dataset(names, dataset, default_dataset, src, "variable")
+    if name not in ds.variables:
+        raise InputError(f"{src}: no variable '{name}' (3-D variables: {', '.join(names) or 'none'}); "
+                         "pass one with --dataset")
+    var = ds[name]
+    shape3 = _squeeze_to_3d(var.shape, f"{src}:{name}", "variable")
+    attrs = dict(var.attrs)
+    vs, vsrc = _voxel_size_from_attrs(attrs, f"variable '{name}'")
+    if vs is None:
+        vs, vsrc = _voxel_size_from_attrs(dict(ds.attrs), "the file")
+    origin = attrs.get("origin")
+    if vs is None or origin is None:  # from uniform coordinates with a length unit
+        cvs, corigin = [], []
+        for d in var.dims:
+            c = ds.coords.get(d)
+            f = _unit_factor(c.attrs.get("units")) if c is not None else None
+            if c is None or f is None or c.ndim != 1 or c.size < 1:
+                break
+            v = np.asarray(c.values, dtype=float) * f
+            step = float(v[1] - v[0]) if v.size > 1 else np.nan
+            if v.size > 1 and not np.allclose(np.diff(v), step, rtol=1e-6, atol=0):
+                break
+            cvs.append(step)
+            corigin.append(v[0] - step / 2)
+        if len(cvs) == 3 and np.all(np.isfinite(cvs)):
+            if vs is None:
+                vs, vsrc = tuple(cvs), "coordinate spacing"
+            if origin is None:
+                origin = tuple(corigin)
+    is_bool = int(attrs.get("dtype_bool", 0) or 0) == 1
+    data = var.variable  # lazy; loaded on .values
+    if var.ndim != 3:
+        data = var.values.reshape(shape3)
+    return _Opened(data, voxel_size=vs, vs_source=vsrc, name=name, dataset=name,
+                   attrs=_clean_read_attrs(attrs), origin=origin, is_bool=is_bool)
+
+
+# --- NumPy ---
+
+
+def _open_npy(path):
+    src = str(path)
+    try:
+        data = np.load(src, mmap_mode="r", allow_pickle=False)
+    except ValueError as exc:
+        raise InputError(f"{src}: not a plain .npy array ({exc})") from None
+    vs = vsrc = None
+    p = Path(src)
+    for side in (p.with_name(p.name + ".json"), p.with_suffix(".json")):
+        if side.is_file():
+            try:
+                meta = json.loads(side.read_text())
+            except ValueError:
+                raise InputError(f"{side}: sidecar is not valid JSON") from None
+            if isinstance(meta, dict):
+                vs, vsrc = _voxel_size_from_attrs(meta, f"sidecar {side.name}")
+            break
+    if data.ndim != 3:
+        data = data.reshape(_squeeze_to_3d(data.shape, src, "array"))
+    return _Opened(data, voxel_size=vs, vs_source=vsrc, name=p.stem)
+
+
+# --- checks ---
+
+
+def _check_dtype(dt, src):
+    dt = np.dtype(dt)
+    if dt.kind in "biu" or (dt.kind == "f" and dt.itemsize in (2, 4, 8)):
+        return
+    what = {"c": "complex", "O": "object", "U": "string", "S": "bytes", "V": "structured/void",
+            "M": "datetime", "m": "timedelta"}.get(dt.kind, "")
+    what = f" ({what})" if what else ""
+    raise InputError(f"{src}: unsupported element type {dt}{what}; lbdem reads bool, "
+                     "integer or real (float) images")
+
+
+def iter_slabs(arr, max_bytes=SLAB_BYTES):
+    """Yield ``(z0, slab)`` with ``slab = np.asarray(arr[z0:z1])`` of at most ``max_bytes``.
+
+    Works on numpy arrays, memmaps, lazily loaded xarray variables and h5py datasets,
+    so that a 1000^3 stack is scanned with bounded memory.
+    """
+    n = int(arr.shape[0])
+    per = max(1, int(np.prod(arr.shape[1:], dtype=np.int64)) * np.dtype(arr.dtype).itemsize)
+    step = max(1, int(max_bytes // per))
+    for z0 in range(0, n, step):
+        sl = arr[z0:z0 + step]
+        yield z0, np.asarray(getattr(sl, "values", sl))
+
+
+def _check_finite(arr, src):
+    if np.dtype(arr.dtype).kind != "f":
+        return
+    for z0, slab in iter_slabs(arr):
+        bad = ~np.isfinite(slab)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            kind = "NaN" if np.isnan(slab[idx]) else "Inf"
+            where = [idx[0] + z0, idx[1], idx[2]]
+            raise InputError(f"{src}: image contains {kind} values (first at voxel [z, y, x] = "
+                             f"{where}); replace or mask them before use")
+
+
+def _open_any(path, *, shape=None, dtype=None, byte_order="little", dataset=None,
+              default_dataset=None, mmap=True):
+    fmt = stack_format(path, shape)
+    if fmt == "tiff":
+        op = _open_tiff(path, mmap=mmap)
+    elif fmt == "slices":
+        op = _open_slices(path)
+    elif fmt == "raw":
+        op = _open_raw(path, shape, dtype, byte_order)
+    elif fmt == "mhd":
+        op = _open_mhd(path)
+    elif fmt == "hdf5":
+        op = _open_hdf5(path, dataset, default_dataset, mmap=mmap)
+    elif fmt == "netcdf":
+        op = _open_netcdf(path, dataset, default_dataset)
+    else:
+        op = _open_npy(path)
+    op.format = fmt
+    src = str(path)
+    if op.dataset:
+        src = f"{src}:{op.dataset}"
+    op.source = src
+    if fmt != "raw":
+        if shape is not None and tuple(int(n) for n in shape) != tuple(op.data.shape):
+            raise InputError(f"{src}: --shape {tuple(shape)} given, but the image has shape "
+                             f"{tuple(op.data.shape)} (--shape is for RAW files)")
+        if dtype is not None and np.dtype(dtype).newbyteorder("=") != \
+                np.dtype(op.data.dtype).newbyteorder("="):
+            raise InputError(f"{src}: --dtype {dtype} given, but the image is {op.data.dtype} "
+                             "(--dtype is for RAW files)")
+    if len(op.data.shape) != 3:
+        raise InputError(f"{src}: image has shape {tuple(op.data.shape)}, but a CT stack must be 3-D")
+    _check_dtype(op.data.dtype, src)
+    if int(np.prod(op.data.shape, dtype=np.int64)) == 0:
+        raise InputError(f"{src}: empty stack (shape {tuple(op.data.shape)})")
+    return op
+
+
+def read_stack(path, *, voxel_size=None, shape=None, dtype=None, byte_order="little",
+               dataset=None, default_dataset=None, check_finite=True):
+    """Read a CT stack in any supported format as a DataArray [z, y, x] in metres.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file (``.tif``, ``.raw``, ``.mhd``, ``.h5``, ``.nc``, ``.npy``, ...), a folder
+        of 2-D TIFF slices, or a glob such as ``"scan/slice_*.tif"``.  See the module
+        docstring for what each format provides.
+    voxel_size : float or (dz, dy, dx), m, optional
+        Overrides the file's metadata; required when the file has none.
+    shape : (Z, Y, X), optional
+        Shape of a RAW file in voxels (for other formats: checked if given).
+    dtype : str or numpy dtype, optional
+        Element type of a RAW file (e.g. ``"uint16"``; for other formats: checked).
+    byte_order : {"little", "big"}
+        Byte order of a RAW file.
+    dataset : str, optional
+        HDF5 dataset path or NetCDF variable name.
+    default_dataset : str, optional
+        Used when ``dataset`` is None and the file has several 3-D datasets, if it
+        has one of this name (e.g. ``"pore"``).
+    check_finite : bool
+        Check a real-valued image for NaN/Inf (in slabs, so memmaps stay cheap).
+
+    Returns
+    -------
+    xarray.DataArray
+        dims ``("z", "y", "x")``; coordinates in m at voxel centres
+        ``origin + (i + 0.5) * d``; attrs ``voxel_size`` (dz, dy, dx) in m,
+        ``units = "m"``, ``origin`` (m), ``source`` (path, ``path:dataset`` for
+        HDF5/NetCDF), ``format``, ``voxel_size_source`` (where the voxel size came
+        from) and any attributes stored with the data.  RAW, ``.npy``, uncompressed
+        TIFF and uncompressed contiguous HDF5 data stay memory-mapped (read-only);
+        NetCDF data are loaded lazily.  Data in non-native byte order are converted
+        to native order (one copy in memory), since numba kernels need native order.
+
+    Raises
+    ------
+    InputError
+        One line naming the file and the problem: missing file, unknown format,
+        RAW size mismatch, slices of different shapes or dtypes, unsupported dtype,
+        NaN/Inf values, an empty or non-3-D stack, several datasets and none chosen,
+        no voxel size.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "bed.npy"
+    >>> np.save(p, np.zeros((4, 5, 6), np.uint8))
+    >>> da = read_stack(p, voxel_size=(2e-5, 1e-5, 1e-5))
+    >>> da.dims, da.shape, da.attrs["voxel_size"]
+    (('z', 'y', 'x'), (4, 5, 6), (2e-05, 1e-05, 1e-05))
+    >>> float(da.z[0])
+    1e-05
+    """
+    vs_user = normalise_voxel_size(voxel_size)
+    op = _open_any(path, shape=shape, dtype=dtype, byte_order=byte_order, dataset=dataset,
+                   default_dataset=default_dataset)
+    data = op.data
+    if op.is_bool and np.dtype(data.dtype).kind in "iu":
+        data = data.view(bool) if (isinstance(data, np.ndarray) and data.dtype.itemsize == 1) \
+            else data.astype(bool)
+    dt = np.dtype(data.dtype)
+    if dt.kind == "f" and dt.itemsize == 2:
+        data = np.asarray(data, dtype=np.float32)  # numba has no float16
+    elif not dt.isnative:
+        data = np.asarray(data).astype(dt.newbyteorder("="))
+    if check_finite:
+        _check_finite(data, op.source)
+    if vs_user is not None:
+        vs, vsrc = vs_user, "caller"
+    elif op.voxel_size == "unitless":
+        raise InputError(f"{op.source}: {op.vs_source}; pass --voxel-size M (m, one value or "
+                         "dz dy dx), or voxel_size= in Python")
+    elif op.voxel_size is not None:
+        try:
+            vs = normalise_voxel_size(op.voxel_size, name=f"{op.source}: voxel size in the file")
+        except InputError as exc:
+            raise InputError(f"{exc} ({op.vs_source}); override it with --voxel-size M "
+                             "(voxel_size= in Python)") from None
+        vsrc = op.vs_source
+    else:
+        raise InputError(f"{op.source}: no voxel size in the file's metadata; pass "
+                         "--voxel-size M (m, one value or dz dy dx), or voxel_size= in Python")
+    origin = (0.0, 0.0, 0.0)
+    if op.origin is not None:
+        o = _scaled(op.origin, 1.0)
+        if o is not None and len(o) == 3 and all(np.isfinite(o)):
+            origin = o
+    attrs = dict(op.attrs)
+    for k in ("voxel_size", "units", "origin", "element_size_um", "dtype"):
+        attrs.pop(k, None)
+    attrs.update({"source": str(op.source), "format": op.format, "voxel_size_source": vsrc})
+    if op.dataset:
+        attrs["dataset"] = op.dataset
+    return as_dataarray(data, vs, name=op.name, origin=origin, attrs=attrs)
