@@ -1,0 +1,285 @@
+"""Putting grains into a container: groups above the bed, a loose rain, or as segmented.
+
+Modes
+-----
+``groups`` (default, as in the seed study)
+    Groups of ``group_size`` (10) grains at random, non-overlapping positions and
+    uniformly random orientations in a layer ``drop_height`` above the current bed
+    top (highest grain top, or the floor).  The next group comes when the last one
+    is *nearly at rest* -- every grain of the last group slower than
+    ``rest_speed`` (m/s) -- or at the latest ``max_interval`` s after the last
+    insertion.
+``rain``
+    All grains at once, on a jittered lattice filling a column from ``drop_height``
+    above the floor upward: a loose random rain (the 1,000-sphere benchmark).
+``as_segmented``
+    Library grains at the centroids and orientations they had in the image.  Grains
+    that overlap as segmented are separated before release by
+    :func:`separate_overlaps` (over-damped relaxation: no gravity, velocities set to
+    zero after every step, so they are pushed apart, never launched), then released
+    at rest.
+
+Non-overlap of inserted grains is guaranteed geometrically: candidate sites are a
+lattice of spacing ``2 r_b (1 + gap) + 2 j`` (``r_b`` the largest bounding radius,
+``j`` the jitter amplitude), so two bounding spheres never intersect; sites are
+chosen at random and jittered by up to ``j`` in each direction.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["Inserter", "lattice_sites", "random_quaternions", "separate_overlaps"]
+
+
+def random_quaternions(n, rng):
+    """``n`` uniformly distributed random unit quaternions (w, x, y, z) (Shoemake 1992)."""
+    u1, u2, u3 = rng.random((3, n))
+    a = np.sqrt(1.0 - u1)
+    b = np.sqrt(u1)
+    q = np.stack([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2),
+                  b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)], axis=1)
+    q[q[:, 0] < 0] *= -1.0
+    return q
+
+
+def lattice_sites(container, r_b, z_lo, n_min, *, gap=0.1, jitter=0.25, rng=None, z_max=None):
+    """Non-overlapping candidate centres for grains of bounding radius ``r_b``.
+
+    Parameters
+    ----------
+    container : dict
+        ``kind`` box/periodic/cylinder, ``lo``, ``hi``, ``periodic``; cylinders
+        ``centre`` and ``radius`` (m).
+    r_b : float
+        Largest bounding radius, m.
+    z_lo : float
+        Lowest allowed centre height minus ``r_b`` (bottom of the insertion layer), m.
+    n_min : int
+        Layers are added upward until at least this many sites exist.
+    gap : float
+        Extra spacing between bounding spheres, fraction of their diameter.
+    jitter : float
+        Random displacement amplitude, fraction of ``r_b``.
+    rng : numpy.random.Generator
+    z_max : float, optional
+        Highest allowed centre, m; ParameterError if ``n_min`` sites do not fit.
+
+    Returns
+    -------
+    (M, 3) array
+        Jittered site centres (x, y, z) in random order, ``M >= n_min``.
+    """
+    rng = rng or np.random.default_rng()
+    j = jitter * r_b
+    s = 2.0 * r_b * (1.0 + gap) + 2.0 * j
+    lo = np.asarray(container["lo"], float)
+    hi = np.asarray(container["hi"], float)
+    per = np.asarray(container.get("periodic", (False, False, False)), bool)
+    axes = []
+    for a in range(2):
+        L = hi[a] - lo[a]
+        if per[a]:
+            n = max(1, int(math.floor(L / s)))
+            axes.append(lo[a] + (np.arange(n) + 0.5) * (L / n))
+        else:
+            inner = L - 2.0 * (r_b + j)
+            n = int(math.floor(inner / s)) + 1 if inner >= 0 else 0
+            if n < 1:
+                raise ParameterError(
+                    f"container side {L:g} m is narrower than one grain (bounding diameter {2 * r_b:g} m)")
+            axes.append(lo[a] + r_b + j + 0.5 * (inner - (n - 1) * s) + np.arange(n) * s)
+    X, Y = np.meshgrid(axes[0], axes[1], indexing="ij")
+    X, Y = X.ravel(), Y.ravel()
+    if container["kind"] == "cylinder":
+        cx, cy = container["centre"]
+        R = container["radius"]
+        # hexagonal-ish lattice fits a circle better: use the square one and cut
+        ok = np.hypot(X - cx, Y - cy) <= R - r_b - j * math.sqrt(2.0)
+        X, Y = X[ok], Y[ok]
+        if X.size == 0:
+            raise ParameterError(f"cylinder radius {R:g} m holds no grain of bounding radius {r_b:g} m")
+    per_layer = X.size
+    n_layers = max(1, int(math.ceil(n_min / per_layer)))
+    z0 = z_lo + r_b + j
+    zs = z0 + np.arange(n_layers) * s
+    if z_max is not None and zs[-1] > z_max:
+        raise ParameterError(
+            f"{n_min} grains do not fit between z = {z_lo:g} and {z_max:g} m "
+            f"({per_layer} per layer): make the container taller or the groups smaller")
+    pts = np.concatenate([np.stack([X, Y, np.full_like(X, z)], 1) for z in zs])
+    pts = pts + rng.uniform(-j, j, pts.shape)
+    if per[0] or per[1]:
+        for a in range(2):
+            if per[a]:
+                pts[:, a] = lo[a] + np.mod(pts[:, a] - lo[a], hi[a] - lo[a])
+    # fill the lowest layers first, random sites within them
+    order = np.lexsort((rng.random(len(pts)), np.repeat(np.arange(n_layers), per_layer)))
+    return pts[order]
+
+
+class Inserter:
+    """Insertion schedule of a scene (module docstring).
+
+    Parameters
+    ----------
+    shape_ids : (N,) int array
+        Shape id of every grain to insert, in insertion order.
+    bounding_radii : (S,) array
+        Bounding radius of each shape, m.
+    container : dict
+        Container description (see :func:`lattice_sites`).
+    mode : {"groups", "rain", "as_segmented"}
+    group_size : int
+        Grains per group (``groups``).
+    drop_height : float
+        Gap between the bed top and the bottom of the insertion layer, m.
+    rest_speed : float
+        Next group when every grain of the last group is slower than this, m/s.
+    max_interval : float
+        Next group at the latest after this long, s.
+    gap, jitter : float
+        Site spacing margin and jitter (see :func:`lattice_sites`).
+    rng : numpy.random.Generator
+    segmented_positions, segmented_quaternions : arrays, optional
+        Per grain (``as_segmented``).
+    """
+
+    def __init__(self, shape_ids, bounding_radii, container, *, mode="groups", group_size=10,
+                 drop_height=0.0, rest_speed=0.01, max_interval=1.0, gap=0.1, jitter=0.25,
+                 rng=None, segmented_positions=None, segmented_quaternions=None):
+        if mode not in ("groups", "rain", "as_segmented"):
+            raise ParameterError(f"insertion mode must be groups, rain or as_segmented, got {mode!r}")
+        if mode == "groups" and (not isinstance(group_size, (int, np.integer)) or group_size < 1):
+            raise ParameterError(f"insertion group_size must be a positive integer, got {group_size!r}")
+        if mode == "as_segmented" and segmented_positions is None:
+            raise ParameterError("insertion mode as_segmented needs a grain library source (segmented positions)")
+        self.shape_ids = np.asarray(shape_ids, np.int64)
+        self.brad = np.asarray(bounding_radii, float)
+        self.container = container
+        self.mode = mode
+        self.group_size = int(group_size) if mode == "groups" else len(self.shape_ids)
+        self.drop_height = float(drop_height)
+        self.rest_speed = float(rest_speed)
+        self.max_interval = float(max_interval)
+        self.gap = float(gap)
+        self.jitter = float(jitter)
+        self.rng = rng or np.random.default_rng()
+        self.seg_pos = segmented_positions
+        self.seg_q = segmented_quaternions
+        self.next_index = 0
+        self.last_time = -np.inf
+        self.last_group = np.zeros(0, np.int64)
+        self.n_groups = 0
+
+    @property
+    def done(self):
+        return self.next_index >= len(self.shape_ids)
+
+    def due(self, time, speeds):
+        """True when the next group should go in.
+
+        Parameters
+        ----------
+        time : float
+            Simulated time, s.
+        speeds : (n,) array
+            Speeds of the grains in the simulation (insertion order), m/s.
+        """
+        if self.done:
+            return False
+        if self.n_groups == 0:
+            return True
+        if time - self.last_time >= self.max_interval:
+            return True
+        g = self.last_group
+        return bool(g.size == 0 or np.max(speeds[g]) < self.rest_speed)
+
+    def next_group(self, time, positions, shape_ids_present):
+        """Shape ids, positions and orientations of the next group.
+
+        Parameters
+        ----------
+        time : float
+            s.
+        positions : (n, 3) array
+            Centroids of the grains already in, m.
+        shape_ids_present : (n,) int array
+
+        Returns
+        -------
+        sids : (k,) int, pos : (k, 3), quat : (k, 4)
+        """
+        i0 = self.next_index
+        i1 = min(len(self.shape_ids), i0 + self.group_size)
+        sids = self.shape_ids[i0:i1]
+        k = i1 - i0
+        if self.mode == "as_segmented":
+            pos = np.asarray(self.seg_pos, float)[i0:i1]
+            quat = np.asarray(self.seg_q, float)[i0:i1]
+        else:
+            floor = self.container["lo"][2]
+            if len(positions):
+                top = float(np.max(positions[:, 2] + self.brad[shape_ids_present]))
+            else:
+                top = floor
+            r_b = float(self.brad[sids].max())
+            zmax = self.container["hi"][2] - r_b
+            z_max = zmax if np.isfinite(zmax) else None
+            sites = lattice_sites(self.container, r_b, max(top, floor) + self.drop_height, k,
+                                  gap=self.gap, jitter=self.jitter, rng=self.rng, z_max=z_max)
+            pos = sites[:k]
+            quat = random_quaternions(k, self.rng)
+        self.last_group = np.arange(i0, i1)
+        self.next_index = i1
+        self.last_time = time
+        self.n_groups += 1
+        return sids, pos, quat
+
+
+def separate_overlaps(sim, *, tol, max_steps=20000, check_every=50, gravity_off=None):
+    """Push overlapping grains apart before release, without giving them speed.
+
+    Over-damped relaxation: the contact forces act for one step, then every
+    velocity and angular velocity is set to zero, so a grain moves at most
+    ``|F| dt^2 / m`` per step and leaves the relaxation at rest.  Gravity is
+    cancelled during it by ``gravity_off(sim)`` (a function that switches it off and
+    returns a function restoring it) when given.
+
+    Parameters
+    ----------
+    sim : lbdem.dem.Simulation
+    tol : float
+        Stop when ``sim.max_overlap()`` is below this, m.
+    max_steps : int
+    check_every : int
+        Steps between overlap checks.
+    gravity_off : callable, optional
+
+    Returns
+    -------
+    dict
+        ``steps`` taken, ``initial_overlap`` and ``final_overlap`` (m).
+    """
+    restore = gravity_off(sim) if gravity_off else None
+    try:
+        ov0 = float(sim.max_overlap())
+        steps = 0
+        ov = ov0
+        while ov > tol and steps < max_steps:
+            for _ in range(check_every):
+                sim.step(1)
+                sim.velocities[:] = 0.0
+                sim.omegas[:] = 0.0
+            steps += check_every
+            ov = float(sim.max_overlap())
+    finally:
+        if restore:
+            restore()
+    sim.velocities[:] = 0.0
+    sim.omegas[:] = 0.0
+    return {"steps": steps, "initial_overlap": ov0, "final_overlap": ov}
