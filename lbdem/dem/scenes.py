@@ -1,0 +1,533 @@
+"""Packing scenes: container + particle source + insertion schedule + external forces + stop.
+
+A *scene* (:class:`Scene`) is data; :func:`run_scene` runs any scene the same way:
+
+1. build the container (box with a floor, laterally periodic or not; fully periodic
+   box; cylinder with a flat floor) and the DEM :class:`lbdem.dem.Simulation`;
+2. loop in chunks of ``stop.check_interval`` s: insert the next group when the
+   :class:`lbdem.dem.insertion.Inserter` says so, call the force model's
+   ``before_chunk(sim)`` hook if it has one, step, record a trajectory frame every
+   ``output.interval`` s, check stability and the stop criterion;
+3. return a :class:`lbdem.pack.Packing` with every setting and the stop reason.
+
+Scenes
+------
+``vacuum``
+    Gravity and contacts only.
+``plug``
+    Adds :class:`lbdem.dem.drag.PlugFlow` (uniform upward Stokes plug flow: drag with
+    Schiller-Naumann and Di Felice voidage corrections, buoyancy, rotational drag).
+    No lattice is allocated.
+``fluid`` (hook, not yet available)
+    Grains settling in the LBM fluid.  Its factory will return a :class:`Scene`
+    whose ``forces`` is the two-way coupling object of ``lbdem.coupling``: it owns
+    the lattice, ``before_chunk(sim)`` advances the fluid over the chunk (several
+    DEM substeps per LB step), and ``__call__(sim)`` returns the momentum-exchange
+    forces and torques of the last LB step; ``needs_lattice = True``.  Register it
+    with :func:`register_scene` ("fluid", factory) -- nothing else changes.
+
+Stop criterion (after the last grain is in)
+    At rest when the mean kinetic energy per grain (translational + rotational) is
+    below ``ke_rel * m g d`` and the fastest grain is slower than
+    ``speed_rel * sqrt(g d)`` (``m``, ``d`` the mean grain mass and diameter); else
+    at the time limit ``t_max`` (the stop reason says which).
+
+Stability
+    A non-finite state, or a kinetic energy that grows above the energy the scene
+    put in (potential energy released since the start, plus the work of the
+    external forces bounded by ``(|F| |v|) t``, times 10), stops the run with a
+    :class:`lbdem.errors.StabilityError` naming the time step and the stiffness.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError, StabilityError
+
+__all__ = ["DEFAULTS", "SCENES", "Scene", "StopCriterion", "fluid", "merge_config", "plug",
+           "quat_to_matrix", "register_scene", "run_scene", "vacuum"]
+
+#: Defaults of every setting (mirrored, with comments, in config/dem_default.yaml). SI units.
+DEFAULTS = {
+    "seed": 0,
+    "gravity": 9.81,                 # m/s^2, along -z
+    "dt": None,                      # s; None = the engine's stable default
+    "material": {
+        "law": "hertz",              # hertz | linear
+        "youngs_modulus": None,      # Pa; None = engine default (settled overlap < 0.5 % d)
+        "poisson": 0.25,
+        "stiffness": None,           # N/m (linear law); None = engine default
+        "restitution": 0.5,
+        "friction": 0.3,
+        "rolling_friction": 0.0,
+    },
+    "container": {
+        "kind": "cylinder",          # box | periodic | cylinder
+        "diameter": 10.0e-3,         # m (cylinder)
+        "size": None,                # m, [lx, ly] (box) or [lx, ly, lz] (periodic); None = 6 d
+        "periodic_lateral": False,   # box: periodic in x and y
+        "height": None,              # m; None = bed height estimate + insertion space
+    },
+    "insertion": {
+        "mode": "groups",            # groups | rain | as_segmented
+        "group_size": 10,
+        "drop_height": 1.0,          # gap bed top -> insertion layer, in mean diameters
+        "rest_speed": 0.1,           # next group when the last is slower, in sqrt(g d)
+        "max_interval": 0.5,         # s, next group at the latest
+        "gap": 0.1,                  # site spacing margin, fraction of a bounding diameter
+        "jitter": 0.25,              # site jitter, fraction of a bounding radius
+        "separate_tol": 0.005,       # as_segmented: separate until overlap < this x d
+    },
+    "stop": {
+        "ke_rel": 1.0e-5,            # mean KE per grain below ke_rel * m g d
+        "speed_rel": 0.01,           # and max speed below speed_rel * sqrt(g d)
+        "t_max": 10.0,               # s, time limit
+        "check_interval": 2.0e-3,    # s between insertion/stop checks
+        "min_time": 0.0,             # s, never stop before
+    },
+    "output": {"interval": 0.05},    # s between trajectory frames (0 = final state only)
+    "plug": {
+        "superficial_velocity": None,  # m/s upward; None = u_over_umf * u_mf
+        "u_over_umf": 0.5,
+        "fluid_density": 1000.0,     # kg/m^3
+        "viscosity": 1.0e-3,         # Pa s
+        "closure": "di_felice",      # di_felice | richardson_zaki
+        "voidage_cell": 4.0,         # node spacing of the local voidage, in mean diameters
+    },
+}
+
+
+def merge_config(config, defaults=None):
+    """Deep-merge ``config`` over :data:`DEFAULTS`; unknown keys are refused.
+
+    Raises
+    ------
+    ParameterError
+        For a key that is not a setting (the message names it).
+    """
+    base = copy.deepcopy(DEFAULTS if defaults is None else defaults)
+
+    def rec(b, c, where):
+        for k, v in (c or {}).items():
+            if k not in b:
+                raise ParameterError(f"unknown setting {where}{k!r}; known: {', '.join(sorted(b))}")
+            if isinstance(b[k], dict) and isinstance(v, dict):
+                rec(b[k], v, f"{where}{k}.")
+            else:
+                b[k] = v
+    rec(base, config, "")
+    return base
+
+
+def quat_to_matrix(q):
+    """Rotation matrix (body -> lab) of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@dataclass
+class StopCriterion:
+    """At rest: mean KE per grain < ``ke_rel m g d`` and max speed < ``speed_rel sqrt(g d)``; or ``t_max``."""
+
+    ke_rel: float
+    speed_rel: float
+    t_max: float
+    check_interval: float
+    min_time: float = 0.0
+
+    def thresholds(self, m, d, g):
+        """(kinetic energy per grain in J, speed in m/s)."""
+        return self.ke_rel * m * g * d, self.speed_rel * math.sqrt(g * d)
+
+
+@dataclass
+class Scene:
+    """One packing process (module docstring)."""
+
+    name: str
+    container: dict
+    inserter: object
+    stop: StopCriterion
+    forces: object = None
+    needs_lattice: bool = False
+    info: dict = field(default_factory=dict)
+
+
+SCENES = {}
+
+
+def register_scene(name, factory):
+    """Make ``factory(source, cfg, container, rng) -> Scene`` available as scene ``name``."""
+    SCENES[name] = factory
+
+
+# ---------------------------------------------------------------------------
+# geometry
+# ---------------------------------------------------------------------------
+
+
+def build_container(cfg, source):
+    """Container dict (see :mod:`lbdem.pack`) from the ``container`` settings."""
+    c = cfg["container"]
+    d = source.mean_diameter()
+    V = float(np.sum(source.volumes() * source.counts))
+    kind = c["kind"]
+    if kind == "cylinder":
+        D = float(c["diameter"])
+        if not D > 0:
+            raise ParameterError(f"container.diameter must be positive (m), got {D}")
+        R = 0.5 * D
+        area = math.pi * R * R
+        lo, hi = [0.0, 0.0, 0.0], [D, D, None]
+        out = {"kind": "cylinder", "centre": [R, R], "radius": R, "periodic": [False] * 3, "floor": True}
+    elif kind in ("box", "periodic"):
+        size = c["size"]
+        if size is None:
+            size = [6.0 * d, 6.0 * d] + ([6.0 * d] if kind == "periodic" else [])
+        size = [float(s) for s in size]
+        if any(not s > 0 for s in size):
+            raise ParameterError(f"container.size must be positive (m), got {size}")
+        area = size[0] * size[1]
+        lo, hi = [0.0, 0.0, 0.0], [size[0], size[1], None]
+        if kind == "periodic":
+            if len(size) != 3:
+                raise ParameterError("container.size of a periodic box needs three sides [lx, ly, lz] (m)")
+            hi[2] = size[2]
+            out = {"kind": "periodic", "periodic": [True] * 3, "floor": False}
+        else:
+            pl = bool(c["periodic_lateral"])
+            out = {"kind": "box", "periodic": [pl, pl, False], "floor": True}
+    else:
+        raise ParameterError(f"container.kind must be box, periodic or cylinder, got {kind!r}")
+    if hi[2] is None:
+        if c["height"] is not None:
+            hi[2] = float(c["height"])
+        else:
+            # loose bed estimate (solid fraction 0.5) + insertion space
+            ins = cfg["insertion"]
+            brad = float(source.bounding_radii().max())
+            s = 2 * brad * (1 + ins["gap"]) + 2 * ins["jitter"] * brad
+            H = V / (0.5 * area)
+            if ins["mode"] == "rain":
+                per_layer = max(1.0, area / (s * s) * (0.7 if kind == "cylinder" else 1.0))
+                extra = (math.ceil(source.n_particles / per_layer) + 2) * s
+            else:
+                per_layer = max(1.0, area / (s * s) * (0.7 if kind == "cylinder" else 1.0))
+                extra = (math.ceil(ins["group_size"] / per_layer) + 2) * s + H
+            hi[2] = H + ins["drop_height"] * d + extra
+    out["lo"] = lo
+    out["hi"] = hi
+    return out
+
+
+def _dem_container(c):
+    from . import Container
+
+    if c["kind"] == "cylinder":
+        return Container.cylinder(tuple(c["centre"]), c["radius"], c["lo"][2], c["hi"][2])
+    if c["kind"] == "periodic":
+        return Container.periodic(tuple(c["lo"]), tuple(c["hi"]))
+    return Container.box(tuple(c["lo"]), tuple(c["hi"]), periodic=tuple(c["periodic"]), floor=True)
+
+
+def _dem_shapes(source):
+    from . import CylinderShape, LevelSetShape, SphereShape
+
+    out = []
+    for i, s in enumerate(source.shapes):
+        if s["kind"] == "sphere":
+            out.append(SphereShape(s["radius"]))
+        elif s["kind"] == "cylinder":
+            out.append(CylinderShape(s["radius"], s["length"]))
+        else:
+            out.append(LevelSetShape.from_library_grain(source.grains[i]))
+    return out
+
+
+def _material(cfg, density):
+    from . import Material
+
+    m = cfg["material"]
+    return Material(float(density), law=m["law"], youngs_modulus=m["youngs_modulus"], poisson=m["poisson"],
+                    stiffness=m["stiffness"], restitution=m["restitution"], friction=m["friction"],
+                    rolling_friction=m["rolling_friction"])
+
+
+# ---------------------------------------------------------------------------
+# scene factories
+# ---------------------------------------------------------------------------
+
+
+def _inserter(source, cfg, container, rng):
+    from .insertion import Inserter
+
+    ins = cfg["insertion"]
+    d = source.mean_diameter()
+    sids = source.shape_ids()
+    segp = segq = None
+    if ins["mode"] == "as_segmented":
+        segp = source.segmented_positions[sids] if source.segmented_positions is not None else None
+        segq = source.segmented_quaternions[sids] if source.segmented_quaternions is not None else None
+    else:
+        sids = rng.permutation(sids)
+    return Inserter(sids, source.bounding_radii(), container, mode=ins["mode"], group_size=ins["group_size"],
+                    drop_height=ins["drop_height"] * d, rest_speed=ins["rest_speed"] * math.sqrt(cfg["gravity"] * d),
+                    max_interval=ins["max_interval"], gap=ins["gap"], jitter=ins["jitter"], rng=rng,
+                    segmented_positions=segp, segmented_quaternions=segq)
+
+
+def _stop(cfg):
+    s = cfg["stop"]
+    for k in ("t_max", "check_interval"):
+        if not s[k] > 0:
+            raise ParameterError(f"stop.{k} must be positive (s), got {s[k]}")
+    return StopCriterion(float(s["ke_rel"]), float(s["speed_rel"]), float(s["t_max"]),
+                         float(s["check_interval"]), float(s["min_time"]))
+
+
+def vacuum(source, cfg, container, rng):
+    """Grains settling under gravity, no fluid."""
+    return Scene("vacuum", container, _inserter(source, cfg, container, rng), _stop(cfg))
+
+
+def plug(source, cfg, container, rng):
+    """Grains settling against a uniform upward Stokes plug flow (:mod:`lbdem.dem.drag`)."""
+    from .drag import PlugFlow, VoidageGrid, check_fluidisation
+
+    p = cfg["plug"]
+    d_shape = source.diameters()
+    v_shape = source.volumes()
+    umf = check_fluidisation(0.0, p["fluid_density"], source.density, p["viscosity"], d_shape,
+                             cfg["gravity"], warn=False)
+    U = p["superficial_velocity"]
+    if U is None:
+        U = float(p["u_over_umf"]) * umf
+    lo = np.asarray(container["lo"], float)
+    hi = np.asarray(container["hi"], float)
+    inside = None
+    if container["kind"] == "cylinder":
+        cx, cy = container["centre"]
+        R = container["radius"]
+
+        def inside(pts):
+            return (pts[:, 0] - cx) ** 2 + (pts[:, 1] - cy) ** 2 <= R * R
+    cell = float(p["voidage_cell"]) * source.mean_diameter()
+    grid = VoidageGrid(lo, hi, cell, periodic=container["periodic"], inside=inside)
+    holder = {}
+
+    def diam(sim):
+        return d_shape[holder["sids"][: len(sim.positions)]]
+
+    def vol(sim):
+        return v_shape[holder["sids"][: len(sim.positions)]]
+
+    model = PlugFlow(U, p["fluid_density"], p["viscosity"], diameters=diam, volumes=vol,
+                     particle_density=source.density, voidage=grid, closure=p["closure"],
+                     gravity=cfg["gravity"])
+    model._holder = holder
+    return Scene("plug", container, _inserter(source, cfg, container, rng), _stop(cfg), forces=model,
+                 info={"superficial_velocity": U, "u_mf": umf, "u_over_umf": U / umf})
+
+
+def fluid(source, cfg, container, rng):
+    """Grains settling in the LBM fluid (two-way coupling): not available yet."""
+    raise ParameterError("scene 'fluid' needs the two-way LBM coupling (lbdem.coupling), which is not "
+                         "implemented yet; use --scene vacuum or plug")
+
+
+register_scene("vacuum", vacuum)
+register_scene("plug", plug)
+register_scene("fluid", fluid)
+
+
+# ---------------------------------------------------------------------------
+# running a scene
+# ---------------------------------------------------------------------------
+
+
+def _stiffness_text(sim, cfg):
+    m = cfg["material"]
+    st = getattr(sim, "stats", None)
+    kn = None
+    if isinstance(st, dict):
+        kn = st.get("stiffness") or st.get("k_n")
+    if m["law"] == "linear":
+        return f"linear k_n = {kn or m['stiffness']} N/m"
+    return f"hertz E = {m['youngs_modulus'] or (st or {}).get('youngs_modulus', 'default')} Pa"
+
+
+def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
+    """Run a scene and return the :class:`lbdem.pack.Packing`.
+
+    Parameters
+    ----------
+    source : lbdem.pack.ParticleSource
+    scene : str or Scene factory name
+        ``vacuum``, ``plug`` (``fluid`` later).
+    config : dict
+        Settings over :data:`DEFAULTS` (see ``config/dem_default.yaml``).
+    seed : int, optional
+        Overrides ``config["seed"]``.
+    progress : bool
+        Report progress (:class:`lbdem.progress.Progress`).
+
+    Returns
+    -------
+    lbdem.pack.Packing
+    """
+    from ..pack import Packing
+    from ..progress import Progress
+    from . import Simulation
+
+    cfg = merge_config(config)
+    if seed is not None:
+        cfg["seed"] = int(seed)
+    if scene not in SCENES:
+        raise ParameterError(f"unknown scene {scene!r}; choose one of {', '.join(SCENES)}")
+    rng = np.random.default_rng(cfg["seed"])
+    container = build_container(cfg, source)
+    sc = SCENES[scene](source, cfg, container, rng)
+    g = float(cfg["gravity"])
+    sim = Simulation(_dem_shapes(source), _material(cfg, source.density), _dem_container(container),
+                     gravity=(0.0, 0.0, -g), dt=cfg["dt"])
+    dt = float(sim.dt)
+    vols = source.volumes()
+    masses_shape = source.density * vols
+    d_mean = source.mean_diameter()
+    m_mean = float(np.average(masses_shape, weights=source.counts))
+    ke_tol, v_tol = sc.stop.thresholds(m_mean, d_mean, g)
+    holder = getattr(sc.forces, "_holder", None)
+    ins = sc.inserter
+    if holder is not None:
+        holder["sids"] = ins.shape_ids
+    forces = sc.forces
+    if forces is not None:
+        sim.external = forces
+    chunk = max(1, int(round(sc.stop.check_interval / dt)))
+    out_int = float(cfg["output"]["interval"] or 0.0)
+    N = len(ins.shape_ids)
+    frames = {"time": [], "count": [], "position": [], "quaternion": [], "velocity": [], "omega": []}
+
+    def record():
+        n = len(sim.positions)
+        frames["time"].append(float(sim.time))
+        frames["count"].append(n)
+        for key, attr, w in (("position", "positions", 3), ("quaternion", "quaternions", 4),
+                             ("velocity", "velocities", 3), ("omega", "omegas", 3)):
+            a = np.full((N, w), np.nan)
+            a[:n] = np.asarray(getattr(sim, attr))
+            frames[key].append(a)
+
+    prog = Progress(f"pack {sc.name}", total=None, enabled=progress)
+    t_wall = _time.perf_counter()
+    next_frame = 0.0
+    reason = None
+    pe0 = 0.0
+    n_sep = []
+    steps = 0
+    while True:
+        n_in = len(sim.positions)
+        speeds = np.linalg.norm(np.asarray(sim.velocities), axis=1) if n_in else np.zeros(0)
+        if ins.due(float(sim.time), speeds):
+            present = ins.shape_ids[:n_in]
+            sids, pos, quat = ins.next_group(float(sim.time), np.asarray(sim.positions).reshape(-1, 3), present)
+            sim.add(sids, pos, quaternions=quat)
+            pe0 += float(np.sum(masses_shape[sids] * g * pos[:, 2]))
+            if ins.mode == "as_segmented":
+                n_sep.append(_separate(sim, ins, masses_shape, g, cfg, d_mean))
+        if out_int > 0 and sim.time >= next_frame - 1e-12:
+            record()
+            next_frame += out_int
+        if forces is not None and hasattr(forces, "before_chunk"):
+            forces.before_chunk(sim)
+        sim.step(chunk)
+        steps += chunk
+        t = float(sim.time)
+        pos = np.asarray(sim.positions)
+        vel = np.asarray(sim.velocities)
+        ke = float(sim.kinetic_energy())
+        if not (np.all(np.isfinite(pos)) and np.isfinite(ke)):
+            raise StabilityError(f"DEM state became non-finite at t = {t:.4g} s with dt = {dt:.3g} s "
+                                 f"({_stiffness_text(sim, cfg)}): lower dt or the stiffness")
+        pe = float(np.sum(masses_shape[ins.shape_ids[: len(pos)]] * g * pos[:, 2]))
+        budget = max(pe0 - pe, 0.0) + 1e-3 * m_mean * g * d_mean * len(pos)
+        if forces is not None:
+            budget += 10.0 * m_mean * g * d_mean * len(pos)  # fluid forces do work: looser bound
+        if ke > 10.0 * budget:
+            raise StabilityError(
+                f"DEM kinetic energy {ke:.3g} J grew beyond the {budget:.3g} J put in at t = {t:.4g} s "
+                f"with dt = {dt:.3g} s ({_stiffness_text(sim, cfg)}): lower dt or the stiffness")
+        vmax = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
+        prog.update(steps, grains=len(pos), t_s=t, ke_per_grain=ke / max(len(pos), 1), vmax=vmax)
+        if ins.done and t >= sc.stop.min_time and ke / max(len(pos), 1) < ke_tol and vmax < v_tol:
+            reason = "at rest"
+            break
+        if t >= sc.stop.t_max:
+            reason = "time limit"
+            break
+    wall = _time.perf_counter() - t_wall
+    if out_int > 0:
+        record()
+    prog.close(f"{reason} at t = {float(sim.time):.4g} s after {steps} steps, {wall:.1f} s wall")
+    n = len(sim.positions)
+    stats = dict(sim.stats) if isinstance(getattr(sim, "stats", None), dict) else {}
+    settings = {
+        "scene": sc.name,
+        "source": source.description,
+        "config": cfg,
+        "seed": cfg["seed"],
+        "container": container,
+        "dt": dt,
+        "steps": steps,
+        "stop_reason": reason,
+        "stop_thresholds": {"ke_per_grain_J": ke_tol, "max_speed_m_s": v_tol},
+        "final_max_overlap_m": float(sim.max_overlap()),
+        "final_max_overlap_over_d": float(sim.max_overlap()) / d_mean,
+        "wall_time_run_s": wall,
+        "particle_steps": int(steps * n),
+        "groups": ins.n_groups,
+        "engine_stats": stats,
+        **sc.info,
+    }
+    if n_sep:
+        settings["separation"] = n_sep
+    if forces is not None and getattr(forces, "u_mf", None) is not None:
+        settings["u_mf"] = forces.u_mf
+    for k in list(frames):
+        frames[k] = np.asarray(frames[k]) if frames[k] else np.zeros((0,))
+    frames["interval"] = out_int
+    return Packing(shapes=source.shapes, shape_id=ins.shape_ids[:n], position=np.asarray(sim.positions),
+                   quaternion=np.asarray(sim.quaternions), velocity=np.asarray(sim.velocities),
+                   omega=np.asarray(sim.omegas), container=container, time=float(sim.time),
+                   density=source.density, frames=frames, settings=settings)
+
+
+def _separate(sim, ins, masses_shape, g, cfg, d_mean):
+    """Separate overlapping segmented grains with gravity cancelled by an external force."""
+    from .insertion import separate_overlaps
+
+    def gravity_off(s):
+        old = s.external
+
+        def cancel(sm):
+            n = len(sm.positions)
+            F = np.zeros((n, 3))
+            F[:, 2] = masses_shape[ins.shape_ids[:n]] * g
+            return F, np.zeros((n, 3))
+        s.external = cancel
+
+        def restore():
+            s.external = old
+        return restore
+
+    return separate_overlaps(sim, tol=cfg["insertion"]["separate_tol"] * d_mean, gravity_off=gravity_off)
