@@ -1102,6 +1102,24 @@ def _open_any(path, *, shape=None, dtype=None, byte_order="little", dataset=None
     return op
 
 
+def _resolve_voxel_size(op, vs_user):
+    """(voxel_size, source): the caller's, else the file's, else an InputError."""
+    if vs_user is not None:
+        return vs_user, "caller"
+    if op.voxel_size == "unitless":
+        raise InputError(f"{op.source}: {op.vs_source}; pass --voxel-size M (m, one value or "
+                         "dz dy dx), or voxel_size= in Python")
+    if op.voxel_size is not None:
+        try:
+            vs = normalise_voxel_size(op.voxel_size, name=f"{op.source}: voxel size in the file")
+        except InputError as exc:
+            raise InputError(f"{exc} ({op.vs_source}); override it with --voxel-size M "
+                             "(voxel_size= in Python)") from None
+        return vs, op.vs_source
+    raise InputError(f"{op.source}: no voxel size in the file's metadata; pass "
+                     "--voxel-size M (m, one value or dz dy dx), or voxel_size= in Python")
+
+
 def read_stack(path, *, voxel_size=None, shape=None, dtype=None, byte_order="little",
                dataset=None, default_dataset=None, check_finite=True):
     """Read a CT stack in any supported format as a DataArray [z, y, x] in metres.
@@ -1173,21 +1191,7 @@ def read_stack(path, *, voxel_size=None, shape=None, dtype=None, byte_order="lit
         data = np.asarray(data).astype(dt.newbyteorder("="))
     if check_finite:
         _check_finite(data, op.source)
-    if vs_user is not None:
-        vs, vsrc = vs_user, "caller"
-    elif op.voxel_size == "unitless":
-        raise InputError(f"{op.source}: {op.vs_source}; pass --voxel-size M (m, one value or "
-                         "dz dy dx), or voxel_size= in Python")
-    elif op.voxel_size is not None:
-        try:
-            vs = normalise_voxel_size(op.voxel_size, name=f"{op.source}: voxel size in the file")
-        except InputError as exc:
-            raise InputError(f"{exc} ({op.vs_source}); override it with --voxel-size M "
-                             "(voxel_size= in Python)") from None
-        vsrc = op.vs_source
-    else:
-        raise InputError(f"{op.source}: no voxel size in the file's metadata; pass "
-                         "--voxel-size M (m, one value or dz dy dx), or voxel_size= in Python")
+    vs, vsrc = _resolve_voxel_size(op, vs_user)
     origin = (0.0, 0.0, 0.0)
     if op.origin is not None:
         o = _scaled(op.origin, 1.0)
@@ -1200,3 +1204,161 @@ def read_stack(path, *, voxel_size=None, shape=None, dtype=None, byte_order="lit
     if op.dataset:
         attrs["dataset"] = op.dataset
     return as_dataarray(data, vs, name=op.name, origin=origin, attrs=attrs)
+
+
+# ----------------------------------------------------------------------------- statistics
+
+#: largest value range (max - min + 1) of an integer image that gets a full histogram
+MAX_HIST_BINS = 2**22
+
+
+def _hist_py(flat, lo, counts):  # compiled with numba on first use (see _hist_kernel)
+    for i in range(flat.size):
+        counts[flat[i] - lo] += 1
+
+
+_HIST = None
+
+
+def _hist_kernel():
+    global _HIST
+    if _HIST is None:
+        import numba
+
+        _HIST = numba.njit(cache=True, nogil=True)(_hist_py)
+    return _HIST
+
+
+def list_datasets(path):
+    """Names of the 3-D datasets (HDF5) or variables (NetCDF) in ``path``; [] otherwise."""
+    fmt = stack_format(path)
+    if fmt == "hdf5":
+        import h5py
+
+        names = []
+        with h5py.File(path, "r") as f:
+            f.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset)
+                         and o.ndim >= 3 and len(_nonsingleton(o.shape)) >= 3 else None)
+        return names
+    if fmt == "netcdf":
+        import xarray as xr
+
+        with xr.open_dataset(path, mask_and_scale=False, decode_times=False) as ds:
+            return [str(n) for n, v in ds.data_vars.items() if len(_nonsingleton(v.shape)) >= 3]
+    return []
+
+
+def stack_statistics(data, kind="auto", source="image"):
+    """Value range and, for binary or labelled images, porosity and label count.
+
+    Scans ``data`` in z-slabs (:func:`iter_slabs`), so a memory-mapped 1000^3 stack
+    needs only ~64 MB of memory; integer histograms use a numba kernel.
+
+    Parameters
+    ----------
+    data : array-like, 3-D (ndarray, memmap, xarray Variable/DataArray, h5py Dataset)
+    kind : {"auto", "grey", "labels", "pore-mask"}
+        How to interpret the values.  ``"labels"``: 0 = pore, 1..N grains, -1 container
+        wall, -2 outside the sample (a two-valued integer image {0, v} counts as
+        labels with one solid value).  ``"pore-mask"``: True / non-zero = pore (a bool
+        image is always this).  ``"auto"`` picks bool -> pore-mask; integers with
+        values -2 or -1 -> labels; integers with at most two values including 0 ->
+        labels; integers with >= 5 % zeros whose positive values fill at least half of
+        1..max -> labels; anything else -> grey.
+    source : str
+        Named in error messages.
+
+    Returns
+    -------
+    dict
+        ``min``, ``max``, ``mean``, ``std``, ``kind`` and, for labels/pore-mask,
+        ``porosity`` (pore voxels / sample voxels, where -1 = wall and -2 = outside
+        are not sample), ``n_pore``, ``n_sample``; for labels also ``n_labels``
+        (distinct positive values present), ``max_label``, ``n_wall``, ``n_outside``.
+
+    Raises
+    ------
+    InputError
+        NaN/Inf values, or ``kind="labels"`` for a real-valued image.
+    """
+    dt = np.dtype(data.dtype)
+    n = int(np.prod(data.shape, dtype=np.int64))
+    if kind not in ("auto", "grey", "labels", "pore-mask"):
+        raise InputError(f"kind must be auto, grey, labels or pore-mask, got {kind!r}")
+    lo, hi = None, None
+    s1 = s2 = 0.0
+    for z0, slab in iter_slabs(data):
+        if dt.kind == "f":
+            bad = ~np.isfinite(slab)
+            if bad.any():
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                what = "NaN" if np.isnan(slab[idx]) else "Inf"
+                raise InputError(f"{source}: image contains {what} values (first at voxel "
+                                 f"[z, y, x] = {[idx[0] + z0, idx[1], idx[2]]}); replace or "
+                                 "mask them before use")
+            s1 += float(slab.sum(dtype=np.float64))
+            s2 += float(np.square(slab, dtype=np.float64).sum())
+        mn, mx = slab.min(), slab.max()
+        lo = mn if lo is None else min(lo, mn)
+        hi = mx if hi is None else max(hi, mx)
+    out = {"min": lo.item(), "max": hi.item()}
+    if dt.kind == "f":
+        out["mean"] = s1 / n
+        out["std"] = float(np.sqrt(max(s2 / n - out["mean"] ** 2, 0.0)))
+        if kind in ("labels", "pore-mask"):
+            raise InputError(f"{source}: a real-valued ({dt}) image cannot be read as {kind}; "
+                             "segment it first (lbdem segment)")
+        out["kind"] = "grey"
+        return out
+    counts = None
+    ilo = int(lo)
+    if dt.kind in "biu" and int(hi) - ilo + 1 <= MAX_HIST_BINS:
+        hist = _hist_kernel()
+        counts = np.zeros(int(hi) - ilo + 1, np.int64)
+        for _, slab in iter_slabs(data):
+            flat = slab.reshape(-1)
+            if flat.dtype == bool:
+                flat = flat.view(np.uint8)
+            hist(flat, flat.dtype.type(ilo) if ilo >= 0 else ilo, counts)
+        values = np.arange(ilo, int(hi) + 1)
+        out["mean"] = float((counts * values).sum() / n)
+        out["std"] = float(np.sqrt(max((counts * (values - out["mean"]) ** 2).sum() / n, 0.0)))
+    if dt == bool:
+        kind = "pore-mask"
+    if kind == "auto":
+        kind = "grey"
+        if counts is not None and ilo >= -2:
+            vals = np.nonzero(counts)[0] + ilo
+            zero = int(counts[-ilo]) if ilo <= 0 <= int(hi) else 0
+            positive = vals[vals > 0]
+            if ilo < 0 or (zero and len(vals) <= 2):
+                kind = "labels"
+            elif zero >= 0.05 * n and positive.size >= 0.5 * positive.max():
+                kind = "labels"
+    out["kind"] = kind
+    if kind == "grey":
+        return out
+    if counts is None:
+        if kind == "labels":
+            out["note"] = f"value range {lo}..{hi} too wide for a label count"
+        return out
+
+    def count(v):
+        return int(counts[v - ilo]) if ilo <= v <= int(hi) else 0
+
+    if kind == "pore-mask":
+        n_pore = n - count(0)
+        out.update(n_pore=n_pore, n_sample=n, porosity=n_pore / n)
+        return out
+    n_wall, n_out = count(-1), count(-2)
+    below = int(counts[: max(0, min(-2 - ilo, counts.size))].sum()) if ilo < -2 else 0
+    if below:
+        raise InputError(f"{source}: label image has values below -2 (min {lo}); labels are "
+                         "0 = pore, 1..N grains, -1 wall, -2 outside")
+    n_sample = n - n_wall - n_out
+    pos = counts[max(0, 1 - ilo):]
+    out.update(n_pore=count(0), n_sample=n_sample,
+               porosity=count(0) / n_sample if n_sample else float("nan"),
+               n_labels=int(np.count_nonzero(pos)), max_label=max(int(hi), 0),
+               n_wall=n_wall, n_outside=n_out)
+    return out

@@ -1,0 +1,125 @@
+"""``lbdem info``: what a CT stack holds (shape, dtype, voxel size, values, porosity)."""
+
+from __future__ import annotations
+
+from ._common import add_stack_options, voxel_size_from_args
+
+HELP = "show shape, dtype, voxel size (m), value range and porosity of a CT stack"
+DESCRIPTION = (
+    "Print shape, dtype, voxel size (m), physical extent (m), value range and, for a "
+    "binary or labelled image, porosity (pore voxels / sample voxels; -1 = wall and "
+    "-2 = outside are not sample) and label count. Reads memory-mapped and in slabs, so "
+    "big files are fine. An HDF5/NetCDF file with several 3-D datasets and no --dataset "
+    "gets one summary per dataset."
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("path", help="CT stack: .tif, folder or glob of TIFF slices, .raw "
+                                     "(with --shape/--dtype), .mhd, .h5, .nc or .npy")
+    parser.add_argument("--kind", choices=["auto", "grey", "labels", "pore-mask"], default="auto",
+                        help="how to read the values (dimensionless): labels = 0 pore, 1..N "
+                             "grains, -1 wall, -2 outside; pore-mask = True/non-zero is pore; "
+                             "auto guesses")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object (lengths in m) instead of text")
+    add_stack_options(parser)
+
+
+def _fmt_len(v):
+    return f"{v:.4g}"
+
+
+def summarise(path, args):
+    """Summary dict of one stack (one dataset), as printed by ``lbdem info``."""
+    import numpy as np
+
+    from .. import io
+    from ..errors import InputError
+
+    vs_user = voxel_size_from_args(args)
+    op = io._open_any(path, shape=args.shape, dtype=args.dtype, byte_order=args.byte_order,
+                      dataset=args.dataset)
+    data = op.data
+    if op.is_bool and np.dtype(data.dtype).kind in "iu":
+        data = data.view(bool) if isinstance(data, np.ndarray) and data.dtype.itemsize == 1 \
+            else data.astype(bool)
+    info = {"source": op.source, "format": op.format, "shape": [int(n) for n in data.shape],
+            "dtype": str(np.dtype(data.dtype).newbyteorder("=") if np.dtype(data.dtype).itemsize > 1
+                         else np.dtype(data.dtype)),
+            "byte_order": {"<": "little", ">": "big", "=": "native", "|": "n/a"}[
+                np.dtype(data.dtype).byteorder]}
+    if op.files:
+        info["n_files"] = len(op.files)
+    try:
+        vs, vsrc = io._resolve_voxel_size(op, vs_user)
+        info["voxel_size"] = list(vs)
+        info["voxel_size_source"] = vsrc
+        info["extent"] = [n * d for n, d in zip(data.shape, vs)]
+    except InputError as exc:
+        info["voxel_size"] = None
+        info["voxel_size_source"] = str(exc).split(": ", 1)[-1]
+    info.update(io.stack_statistics(data, kind=args.kind, source=op.source))
+    return info
+
+
+def _print_text(info):
+    lines = [("file", f"{info['source']}  ({info['format']})")]
+    if "n_files" in info:
+        lines.append(("slices", f"{info['n_files']} files"))
+    z, y, x = info["shape"]
+    lines.append(("shape", f"{z} x {y} x {x} voxels (z, y, x)  = {z * y * x:,} voxels"))
+    bo = "" if info["byte_order"] in ("native", "n/a") else f", {info['byte_order']}-endian"
+    lines.append(("dtype", info["dtype"] + bo))
+    vs = info["voxel_size"]
+    if vs is None:
+        lines.append(("voxel size", f"unknown: {info['voxel_size_source']}"))
+    else:
+        if max(vs) - min(vs) <= 1e-9 * max(vs):
+            txt = f"{_fmt_len(vs[0])} m (isotropic)"
+        else:
+            txt = f"dz {_fmt_len(vs[0])}, dy {_fmt_len(vs[1])}, dx {_fmt_len(vs[2])} m"
+        lines.append(("voxel size", f"{txt}  [{info['voxel_size_source']}]"))
+        e = info["extent"]
+        lines.append(("extent", f"{_fmt_len(e[0])} x {_fmt_len(e[1])} x {_fmt_len(e[2])} m (z, y, x)"))
+    lines.append(("value range", f"{info['min']} .. {info['max']}"))
+    if "mean" in info:
+        lines.append(("mean, std", f"{info['mean']:.6g}, {info['std']:.6g}"))
+    kind = info["kind"]
+    desc = {"grey": "grey levels", "pore-mask": "pore mask (True / non-zero = pore)",
+            "labels": "labels (0 = pore, 1..N grains, -1 wall, -2 outside)"}[kind]
+    lines.append(("kind", desc))
+    if "porosity" in info:
+        excl = ""
+        if kind == "labels" and (info["n_wall"] or info["n_outside"]):
+            excl = f"; {info['n_wall']:,} wall and {info['n_outside']:,} outside voxels excluded"
+        lines.append(("porosity", f"{info['porosity']:.4f}  ({info['n_pore']:,} pore / "
+                                  f"{info['n_sample']:,} sample voxels{excl})"))
+    if "n_labels" in info:
+        lines.append(("labels", f"{info['n_labels']:,} distinct grain labels (max {info['max_label']})"))
+    if "note" in info:
+        lines.append(("note", info["note"]))
+    w = max(len(k) for k, _ in lines) + 1
+    return "\n".join(f"{k + ':':<{w}} {v}" for k, v in lines)
+
+
+def run(args):
+    import json
+
+    from .. import io
+
+    paths = [args.path]
+    if args.dataset is None and io.stack_format(args.path, args.shape) in ("hdf5", "netcdf"):
+        names = io.list_datasets(args.path)
+        if len(names) > 1:
+            paths = names
+    out = []
+    for name in paths:
+        if name is not args.path:
+            args.dataset = name
+        out.append(summarise(args.path, args))
+    if args.json:
+        print(json.dumps(out[0] if len(out) == 1 else out, indent=1, default=str))
+    else:
+        print("\n\n".join(_print_text(i) for i in out))
+    return 0
