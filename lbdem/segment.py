@@ -1,0 +1,1054 @@
+"""Segmentation of a grey-level XMT stack into labelled grains and a pore image.
+
+Public API
+----------
+segment        stack -> ``xarray.Dataset`` (labels, pore, grain table, options)
+grain_table    label image -> per-grain volume, area, moments, orientation, ...
+write_seg      Dataset -> ``seg.h5`` (HDF5, layout below), atomically
+read_seg       ``seg.h5`` -> the same ``xarray.Dataset``
+seg_profiles   porosity profiles of a segmentation (``lbdem.analysis.porosity_profiles``)
+
+Method
+------
+1. Denoise with an edge-keeping filter (default: 3x3x3 median; options
+   ``bilateral`` (slice-wise), ``nlmeans``, ``tv``, ``gaussian``, ``none``).
+2. Container: a cylindrical wall is found from the columns of the image whose grey
+   level does not vary along z (wall and outside; a bed column alternates between
+   grain and pore).  A circle is fitted to the wall columns; the annulus is the wall
+   (label -1), everything beyond it is outside the sample (label -2).  The blur halo
+   of the wall is measured outside the wall and subtracted inside it.  A cube with no
+   container has nothing masked.
+3. Phase levels and cupping: Otsu's threshold separates pore and grain; the grey
+   levels of phase-pure voxels (at least 2 voxels from the threshold surface) are
+   fitted as ``a + b r^2 + c r^4`` of the distance r from the axis, for pore and for
+   grain separately, and the image is normalised to 0 (pore) .. 1 (grain).
+4. Volume-preserving threshold: blur and noise keep the mean grey level, so the
+   solid fraction is the mean normalised grey level of the raw stack; the threshold
+   of the filtered image is the quantile that reproduces it (a plain Otsu threshold
+   shrinks convex grains: about 0.04 porosity at 16 voxels per diameter).
+5. Clean: solid specks smaller than ``min_size`` voxels become pore; pore cavities
+   smaller than ``hole_size`` voxels that touch neither the image border nor the
+   sample boundary become solid.
+6. Split touching grains: Euclidean distance transform, markers from h-maxima
+   (``split="hmax"``, height ``h`` voxels) or porespy's SNOW peaks
+   (``split="snow"``), marker-based watershed (scikit-image).
+
+``seg.h5`` layout (HDF5)
+------------------------
+==========================  =========================================================
+``/labels``                 int32 [z, y, x]: 0 pore, 1..N grains, -1 container wall,
+                            -2 outside the sample
+``/pore``                   bool [z, y, x]: True only for pore inside the sample
+``/`` attrs                 ``voxel_size`` (dz, dy, dx) m, ``units`` = "m",
+                            ``origin`` (z0, y0, x0) m, ``source``, ``options`` (JSON
+                            of every option used), ``porosity``, ``n_grains``,
+                            ``container`` (JSON: kind, centre_x, centre_y, r_inner,
+                            r_outer in m, or kind "none"), ``format`` = "lbdem-seg-1"
+``/grains/grain_id``        (N,) int32, the label of each grain
+``/grains/volume``          (N,) m^3 (voxel count x voxel volume)
+``/grains/equivalent_diameter``  (N,) m, diameter of the sphere of equal volume
+``/grains/surface_area``    (N,) m^2, marching-cubes area of the lightly smoothed mask
+``/grains/sphericity``      (N,) pi^(1/3) (6 V)^(2/3) / A
+``/grains/centroid``        (N, 3) lab (x, y, z), m
+``/grains/moments``         (N, 3) principal moments of inertia per unit density,
+                            ascending, m^5 (multiply by the density for kg m^2)
+``/grains/axes``            (N, 3, 3) ``axes[i, :, k]`` = k-th principal axis (lab
+                            x, y, z), right-handed; the body->lab rotation matrix
+``/grains/orientation``     (N, 4) quaternion (w, x, y, z), w >= 0, of ``axes``
+``/grains/bbox``            (N, 6) int: z0, y0, x0, z1, y1, x1 voxel indices (end
+                            exclusive)
+``/grains/touches_border``  (N,) bool: has a voxel on a face of the image
+``/grains/touches_wall``    (N,) bool: has a voxel next to the wall or outside
+``/grains/inside_fraction`` (N,) always 1 here (for tables compared with truth)
+==========================  =========================================================
+
+Example
+-------
+>>> import data_synth                                     # doctest: +SKIP
+>>> stack, truth = data_synth.make_case("sphere-bed-A", size=64)  # doctest: +SKIP
+>>> seg = segment(stack)                                   # doctest: +SKIP
+>>> write_seg(seg, "seg.h5")                               # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from .errors import InputError, ParameterError
+from .io import normalise_voxel_size
+
+FILTERS = ("median", "bilateral", "nlmeans", "tv", "gaussian", "none")
+SPLITS = ("hmax", "snow")
+CONTAINERS = ("auto", "none", "cylinder")
+
+_DEFAULTS = dict(
+    filter="median",
+    filter_size=3,
+    container="auto",
+    cupping=True,
+    threshold="volume",
+    min_size=None,
+    hole_size=None,
+    split="hmax",
+    h=None,
+    dt_sigma=0.5,
+    wall_margin=None,
+)
+
+
+# --------------------------------------------------------------------------- helpers
+def _edt(mask, sampling=None):
+    """Euclidean distance of True voxels to the nearest False voxel (float32, voxels)."""
+    try:
+        import edt as _edt_pkg
+
+        return _edt_pkg.edt(np.ascontiguousarray(mask), anisotropy=sampling or (1, 1, 1),
+                            parallel=0).astype(np.float32, copy=False)
+    except ImportError:  # pragma: no cover
+        from scipy import ndimage as ndi
+
+        return ndi.distance_transform_edt(mask, sampling=sampling).astype(np.float32)
+
+
+def denoise(image, method="median", size=3):
+    """Edge-keeping denoising of a 3-D image.
+
+    Parameters
+    ----------
+    image : (nz, ny, nx) array
+    method : {"median", "bilateral", "nlmeans", "tv", "gaussian", "none"}
+        ``median``: ``size``^3 median (default, about 7 s for 256^3 on one core);
+        ``bilateral``: scikit-image bilateral filter slice by slice (slow);
+        ``nlmeans``: scikit-image non-local means, 3-D, fast mode (slow);
+        ``tv``: total-variation (Chambolle); ``gaussian``: sigma = size / 3 (not
+        edge-keeping, for comparison); ``none``.
+    size : int
+        Filter window in voxels (median, bilateral window, nlmeans patch).
+
+    Returns
+    -------
+    float32 array of the image's shape.
+    """
+    from scipy import ndimage as ndi
+
+    img = np.asarray(image, dtype=np.float32)
+    if method == "none":
+        return img.copy()
+    if method == "median":
+        return ndi.median_filter(img, size=int(size))
+    if method == "gaussian":
+        return ndi.gaussian_filter(img, size / 3.0)
+    lo, hi = np.percentile(img[::4, ::4, ::4], [0.5, 99.5])
+    scale = max(float(hi - lo), 1e-12)
+    x = (img - lo) / scale
+    if method == "bilateral":
+        from skimage.restoration import denoise_bilateral
+
+        out = np.empty_like(x)
+        for k in range(x.shape[0]):  # slice-wise: skimage's bilateral filter is 2-D
+            out[k] = denoise_bilateral(x[k], win_size=max(3, int(size) | 1), sigma_color=0.1,
+                                       sigma_spatial=1.0, mode="reflect")
+    elif method == "nlmeans":
+        from skimage.restoration import denoise_nl_means, estimate_sigma
+
+        sig = float(estimate_sigma(x[:: max(1, x.shape[0] // 16)]))
+        out = denoise_nl_means(x, patch_size=int(size), patch_distance=2, h=0.8 * sig,
+                               sigma=sig, fast_mode=True).astype(np.float32)
+    elif method == "tv":
+        from skimage.restoration import denoise_tv_chambolle
+
+        out = denoise_tv_chambolle(x, weight=0.1).astype(np.float32)
+    else:
+        raise ParameterError(f"filter={method!r} is unknown; use one of {', '.join(FILTERS)}")
+    return (out * scale + lo).astype(np.float32)
+
+
+def _otsu(values):
+    from skimage.filters import threshold_otsu
+
+    return float(threshold_otsu(values))
+
+
+def _subsample(a, mask=None, n=2_000_000, seed=0):
+    """A random subsample of the voxels of ``a`` (inside ``mask``) for histograms."""
+    v = a[mask] if mask is not None else a.ravel()
+    if v.size > n:
+        rng = np.random.default_rng(seed)
+        v = v[rng.integers(0, v.size, n)]
+    return v.astype(np.float64)
+
+
+# --------------------------------------------------------------------------- container
+def find_container(filtered, mode="auto"):
+    """Find a vertical cylindrical container wall in a (denoised) stack.
+
+    A bed column (fixed y, x) alternates between grain and pore along z, so its grey
+    level varies; a column through the wall or the outside of the sample does not.
+    The homogeneous columns whose level differs from the darkest homogeneous level
+    (air / outside) are the wall; a circle fitted to them gives the axis and the inner
+    and outer radii.
+
+    Parameters
+    ----------
+    filtered : (nz, ny, nx) float array
+        The denoised stack.
+    mode : {"auto", "none", "cylinder"}
+        ``none`` never masks; ``cylinder`` requires a wall (InputError if none is
+        found); ``auto`` masks one only if it is clearly there.
+
+    Returns
+    -------
+    dict or None
+        ``{"centre": (cy, cx), "r_inner": ri, "r_outer": ro}`` in voxel units (centre
+        in voxel index coordinates of voxel centres + 0.5, i.e. corner-based), or None.
+    """
+    if mode == "none":
+        return None
+    nz, ny, nx = filtered.shape
+    step = max(1, nz // 64)
+    sub = filtered[::step]
+    col_mean = sub.mean(axis=0)
+    col_std = sub.std(axis=0)
+    # overall contrast scale from the whole image
+    lo, hi = np.percentile(sub[:, ::2, ::2], [2, 98])
+    contrast = max(float(hi - lo), 1e-12)
+    homog = col_std < 0.12 * contrast
+    found = None
+    if homog.sum() > 0.02 * ny * nx and (~homog).sum() > 0.05 * ny * nx:
+        levels = col_mean[homog]
+        dark = np.percentile(levels, 5)
+        wall = homog & (col_mean > dark + 0.25 * contrast)
+        if wall.sum() >= 20:
+            yy, xx = np.nonzero(wall)
+            y = yy + 0.5
+            x = xx + 0.5
+            # algebraic (Kasa) circle fit: x^2 + y^2 = 2 a x + 2 b y + c
+            A = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
+            sol, *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)
+            cx, cy = sol[0], sol[1]
+            rc = np.sqrt(max(sol[2] + cx * cx + cy * cy, 0.0))
+            r = np.hypot(x - cx, y - cy)
+            ang = np.arctan2(y - cy, x - cx)
+            cover = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 36).astype(int)).size / 36
+            ri, ro = np.percentile(r, [1, 99])
+            thick = ro - ri
+            if rc > 4 and cover > 0.5 and thick < 0.35 * rc and np.std(r) < 0.2 * rc:
+                # refine the edges from the radial profile of the column means
+                yg, xg = np.mgrid[0:ny, 0:nx] + 0.5
+                rg = np.hypot(yg - cy, xg - cx)
+                inner = (rg < ri) & ~homog
+                bed_level = np.median(col_mean[inner]) if inner.any() else dark
+                wall_level = np.median(col_mean[wall])
+                half = 0.5 * (wall_level + max(bed_level, dark))
+                bins = np.arange(0, rg.max() + 1.0, 0.5)
+                idx = np.digitize(rg.ravel(), bins)
+                prof = np.bincount(idx, col_mean.ravel(), bins.size + 1) / np.maximum(
+                    np.bincount(idx, None, bins.size + 1), 1)
+                cen = bins - 0.25
+                above = np.nonzero(prof[1:] > half)[0]
+                if above.size:
+                    # inner and outer half-level crossings
+                    k_in, k_out = above[0] + 1, above[-1] + 1
+                    ri = float(cen[k_in])
+                    ro = float(cen[k_out]) + 0.5
+                found = {"centre": (float(cy), float(cx)), "r_inner": float(ri), "r_outer": float(ro),
+                         "wall_level": float(wall_level), "outside_level": float(dark)}
+    if found is None and mode == "cylinder":
+        raise InputError("--container cylinder: no cylindrical container wall found in the stack; "
+                         "use --container auto or none")
+    return found
+
+
+def _radius_map(shape, centre):
+    ny, nx = shape[1], shape[2]
+    cy, cx = centre
+    yg, xg = np.mgrid[0:ny, 0:nx] + 0.5
+    return np.hypot(yg - cy, xg - cx)
+
+
+# --------------------------------------------------------------------------- levels
+def _fit_levels(raw, solid_guess, core2d, r2d, cupping=True, n=400_000, seed=1):
+    """Fit the pore and grain grey levels of the raw stack (2-D maps against the radius).
+
+    Phase-pure voxels are those at least ``d`` voxels from the surface of the current
+    binary image (``d`` = 4, or less where the phase is too thin to hold 2000 such
+    voxels); their raw grey levels are fitted by least squares as polynomials in
+    ``q = (r / r_max)^2`` (``a + b q + c q^2`` when ``cupping``, else a constant), for
+    pore and grain separately.  Raw (unfiltered) values keep the noise symmetric, so
+    the fit is unbiased; the distance keeps the blur of the other phase out.
+
+    Returns
+    -------
+    P2, G2 : (ny, nx) float64 maps; dist : (d_pore, d_grain) voxels used
+    """
+    rmax = float(r2d[core2d].max()) if core2d.any() else 1.0
+    rn2 = np.minimum((r2d / max(rmax, 1e-9)) ** 2, 1.0)
+    rng = np.random.default_rng(seed)
+    maps, used = [], []
+    core3 = np.broadcast_to(core2d[None], raw.shape)
+    for phase in (~solid_guess, solid_guess):
+        dist = _edt(phase)
+        for d in (4.0, 3.0, 2.5, 2.0, 1.5, 1.0):
+            pure = (dist >= d) & core3
+            npure = int(pure.sum())
+            if npure >= 2000:
+                break
+        del dist
+        if npure < 50:
+            raise InputError("contrast too low to threshold: no phase-pure voxels of pore or grain found; "
+                             "check the stack")
+        zz, yy, xx = np.nonzero(pure)
+        del pure
+        if zz.size > n:
+            k = rng.integers(0, zz.size, n)
+            zz, yy, xx = zz[k], yy[k], xx[k]
+        y = raw[zz, yy, xx].astype(np.float64)
+        q = rn2[yy, xx]
+        deg = 2 if cupping and np.ptp(q) > 0.05 else 0
+        A = np.column_stack([q ** j for j in range(deg + 1)])
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        maps.append(np.stack([rn2 ** j for j in range(deg + 1)], axis=-1) @ coef)
+        used.append(d)
+    return maps[0], maps[1], tuple(used)
+
+
+# --------------------------------------------------------------------------- grains
+def grain_table(labels, voxel_size, *, origin=(0.0, 0.0, 0.0), areas=True):
+    """Per-grain geometry of a label image (vectorised; areas by marching cubes).
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int array
+        0 pore, 1..N grains, negative = not sample.
+    voxel_size : float or (dz, dy, dx), m
+    origin : (z0, y0, x0), m
+        Corner of voxel (0, 0, 0).
+    areas : bool
+        Compute surface areas and sphericities (one marching cubes per grain).
+
+    Returns
+    -------
+    dict of numpy arrays (keys as in the ``/grains`` group of ``seg.h5``).
+    """
+    vs = normalise_voxel_size(voxel_size)
+    lab = np.asarray(labels)
+    nmax = int(lab.max()) if lab.size else 0
+    if nmax < 1:
+        raise InputError("the label image holds no grain")
+    flat = lab.ravel()
+    sel = flat > 0
+    ids_all = flat[sel].astype(np.int64)
+    nz, ny, nx = lab.shape
+    count = np.bincount(ids_all, minlength=nmax + 1).astype(np.float64)
+    present = np.nonzero(count[1:] > 0)[0] + 1
+    # voxel centre coordinates (x, y, z) in m
+    zi, yi, xi = np.unravel_index(np.flatnonzero(sel), lab.shape)
+    coords = [(xi + 0.5) * vs[2] + origin[2], (yi + 0.5) * vs[1] + origin[1], (zi + 0.5) * vs[0] + origin[0]]
+    n = nmax + 1
+    s1 = np.stack([np.bincount(ids_all, c, n) for c in coords], axis=1)
+    cnt = np.maximum(count, 1)[:, None]
+    cen = s1 / cnt
+    # second central moments: sum (x_a - c_a)(x_b - c_b) = S_ab - N c_a c_b
+    S = np.zeros((n, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            v = np.bincount(ids_all, coords[a] * coords[b], n)
+            S[:, a, b] = S[:, b, a] = v - count * cen[:, a] * cen[:, b]
+    del coords
+    # bounding boxes
+    bbox = np.zeros((n, 6), np.int64)
+    for k, idx in enumerate((zi, yi, xi)):
+        mn = np.full(n, np.iinfo(np.int64).max)
+        mx = np.full(n, -1)
+        np.minimum.at(mn, ids_all, idx)
+        np.maximum.at(mx, ids_all, idx)
+        bbox[:, k] = mn
+        bbox[:, 3 + k] = mx + 1
+    touches = ((bbox[:, :3] == 0) | (bbox[:, 3:] == np.array(lab.shape))).any(axis=1)
+    dV = vs[0] * vs[1] * vs[2]
+    # inertia per unit density: I = dV * (tr(S) 1 - S) + voxel self-inertia
+    d2 = np.array([vs[2] ** 2, vs[1] ** 2, vs[0] ** 2])  # x, y, z extents squared
+    self_c = np.array([d2[1] + d2[2], d2[0] + d2[2], d2[0] + d2[1]]) / 12.0
+    inertia = dV * (np.trace(S, axis1=1, axis2=2)[:, None, None] * np.eye(3) - S)
+    inertia += (count * dV)[:, None, None] * np.diag(self_c)[None]
+    ids = present
+    w, V = np.linalg.eigh(inertia[ids])
+    det = np.linalg.det(V)
+    V[:, :, 2] *= np.sign(det)[:, None]
+    # deterministic sign: first two axes point to positive lab components of largest |.|
+    for k in range(2):
+        big = np.take_along_axis(V[:, :, k], np.abs(V[:, :, k]).argmax(axis=1)[:, None], 1)[:, 0]
+        s = np.where(big < 0, -1.0, 1.0)
+        V[:, :, k] *= s[:, None]
+        V[:, :, 2] *= s[:, None]  # keep det = +1
+    vol = count[ids] * dV
+    table = {
+        "grain_id": ids.astype(np.int32),
+        "volume": vol,
+        "equivalent_diameter": np.cbrt(6.0 * vol / np.pi),
+        "centroid": cen[ids],
+        "moments": w,
+        "axes": V,
+        "orientation": rotation_to_quaternion(V),
+        "bbox": bbox[ids],
+        "touches_border": touches[ids],
+        "voxel_count": count[ids].astype(np.int64),
+    }
+    if areas:
+        table["surface_area"] = _surface_areas(lab, ids, bbox[ids], vs)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            table["sphericity"] = np.where(table["surface_area"] > 0,
+                                           np.pi ** (1 / 3) * (6 * vol) ** (2 / 3) / table["surface_area"],
+                                           np.nan)
+    return table
+
+
+def _surface_areas(lab, ids, bbox, vs):
+    """Marching-cubes surface area of each grain's (lightly smoothed) mask, m^2."""
+    from scipy import ndimage as ndi
+    from skimage.measure import marching_cubes, mesh_surface_area
+
+    out = np.zeros(len(ids))
+    pad = 2
+    shp = np.array(lab.shape)
+    for i, (g, bb) in enumerate(zip(ids, bbox)):  # one small mesh per grain
+        lo = np.maximum(bb[:3] - pad, 0)
+        hi = np.minimum(bb[3:] + pad, shp)
+        sub = lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] == g
+        m = np.pad(sub, 1).astype(np.float32)
+        if m.sum() < 2:
+            continue
+        m = ndi.gaussian_filter(m, 0.5)
+        try:
+            verts, faces, _, _ = marching_cubes(m, 0.5, spacing=tuple(vs))
+            out[i] = mesh_surface_area(verts, faces)
+        except (ValueError, RuntimeError):
+            out[i] = np.nan
+    return out
+
+
+def rotation_to_quaternion(R):
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) as (w, x, y, z), w >= 0.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rotation_to_quaternion(np.eye(3)).round(6).tolist()
+    [1.0, 0.0, 0.0, 0.0]
+    """
+    R = np.asarray(R, dtype=float)
+    m = R.reshape(-1, 3, 3)
+    tr = np.trace(m, axis1=1, axis2=2)
+    # Shepperd's method, vectorised over the four branches
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    k = cand.argmax(axis=1)
+    q = np.zeros((m.shape[0], 4))
+    t = np.sqrt(np.maximum(1 + 2 * cand[np.arange(len(k)), k] - tr, 1e-300))
+    # branch 0: w largest
+    b = k == 0
+    q[b, 0] = 0.5 * t[b]
+    q[b, 1] = (m[b, 2, 1] - m[b, 1, 2]) / (2 * t[b])
+    q[b, 2] = (m[b, 0, 2] - m[b, 2, 0]) / (2 * t[b])
+    q[b, 3] = (m[b, 1, 0] - m[b, 0, 1]) / (2 * t[b])
+    b = k == 1
+    q[b, 1] = 0.5 * t[b]
+    q[b, 0] = (m[b, 2, 1] - m[b, 1, 2]) / (2 * t[b])
+    q[b, 2] = (m[b, 0, 1] + m[b, 1, 0]) / (2 * t[b])
+    q[b, 3] = (m[b, 0, 2] + m[b, 2, 0]) / (2 * t[b])
+    b = k == 2
+    q[b, 2] = 0.5 * t[b]
+    q[b, 0] = (m[b, 0, 2] - m[b, 2, 0]) / (2 * t[b])
+    q[b, 1] = (m[b, 0, 1] + m[b, 1, 0]) / (2 * t[b])
+    q[b, 3] = (m[b, 1, 2] + m[b, 2, 1]) / (2 * t[b])
+    b = k == 3
+    q[b, 3] = 0.5 * t[b]
+    q[b, 0] = (m[b, 1, 0] - m[b, 0, 1]) / (2 * t[b])
+    q[b, 1] = (m[b, 0, 2] + m[b, 2, 0]) / (2 * t[b])
+    q[b, 2] = (m[b, 1, 2] + m[b, 2, 1]) / (2 * t[b])
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q.reshape(R.shape[:-2] + (4,))
+
+
+def quaternion_to_rotation(q):
+    """Unit quaternions (..., 4) as (w, x, y, z) -> rotation matrices (..., 3, 3)."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    R = np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], axis=-1)
+    return R.reshape(q.shape[:-1] + (3, 3))
+
+
+# --------------------------------------------------------------------------- main
+def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container="auto",
+            cupping=True, threshold="volume", min_size=None, hole_size=None, split="hmax",
+            h=None, dt_sigma=0.5, wall_margin=None, areas=True, progress=None):
+    """Segment a grey-level CT stack into grains, pore, container wall and outside.
+
+    Parameters
+    ----------
+    stack : xarray.DataArray or ndarray, (nz, ny, nx)
+        Grey levels, grains brighter than pore.  A DataArray's ``voxel_size`` attr
+        (and ``origin``, ``source``) are used.
+    voxel_size : float or (dz, dy, dx), m, optional
+        Overrides the stack's attribute; required for a plain array.
+    filter : {"median", "bilateral", "nlmeans", "tv", "gaussian", "none"}
+        Denoising filter (see :func:`denoise`).
+    filter_size : int
+        Window of the filter, voxels.
+    container : {"auto", "none", "cylinder"}
+        Container / outside-of-sample masking (see :func:`find_container`).
+    cupping : bool
+        Fit and remove a radial variation of the phase grey levels.
+    threshold : {"volume", "otsu"}
+        ``volume``: the threshold that reproduces the solid fraction carried by the
+        grey levels; ``otsu``: plain Otsu (biased for blurred convex grains).
+    min_size : int, optional
+        Solid specks smaller than this (voxels) become pore.  Default: 1/200 of the
+        volume of a sphere with the median peak distance as radius, at least 8.
+    hole_size : int, optional
+        Closed pore cavities smaller than this (voxels) become solid.  Default as
+        ``min_size``.
+    split : {"hmax", "snow"}
+        Marker finder for the watershed that splits touching grains.
+    h : float, optional
+        Height (voxels) of the distance-transform maxima kept as markers with
+        ``split="hmax"``.  Default: 0.15 x the median maximum distance, at least 1.
+    dt_sigma : float
+        Gaussian smoothing (voxels) of the distance transform before marker search.
+    wall_margin : float, optional
+        Thickness (voxels) of the layer next to the container wall that is left out
+        when measuring the phase levels and the solid fraction.  Default 3.
+    areas : bool
+        Compute surface areas (marching cubes per grain).
+    progress : lbdem.progress.Progress, optional
+
+    Returns
+    -------
+    xarray.Dataset
+        ``labels`` (int32, z y x), ``pore`` (bool), the grain table on dim ``grain``
+        (see the module docstring), attrs ``voxel_size``, ``origin``, ``options``
+        (JSON), ``porosity``, ``n_grains``, ``container``, ``timings`` (JSON, s).
+
+    Raises
+    ------
+    InputError
+        One phase only, contrast too low to threshold, or no grain found.
+    """
+    from scipy import ndimage as ndi
+
+    opts = dict(filter=filter, filter_size=filter_size, container=container, cupping=bool(cupping),
+                threshold=threshold, min_size=min_size, hole_size=hole_size, split=split, h=h,
+                dt_sigma=dt_sigma, wall_margin=wall_margin)
+    if filter not in FILTERS:
+        raise ParameterError(f"filter={filter!r} is unknown; use one of {', '.join(FILTERS)}")
+    if split not in SPLITS:
+        raise ParameterError(f"split={split!r} is unknown; use one of {', '.join(SPLITS)}")
+    if container not in CONTAINERS:
+        raise ParameterError(f"container={container!r} is unknown; use one of {', '.join(CONTAINERS)}")
+    if threshold not in ("volume", "otsu"):
+        raise ParameterError(f"threshold={threshold!r} is unknown; use 'volume' or 'otsu'")
+    attrs_in = dict(getattr(stack, "attrs", {}) or {})
+    vs = normalise_voxel_size(voxel_size if voxel_size is not None else attrs_in.get("voxel_size"))
+    if vs is None:
+        raise InputError("the stack has no voxel size; give voxel_size (--voxel-size M) in m")
+    origin = tuple(float(o) for o in attrs_in.get("origin", (0.0, 0.0, 0.0)))
+    raw = np.asarray(getattr(stack, "values", stack))
+    if raw.ndim != 3 or min(raw.shape) < 8:
+        raise InputError(f"segment needs a 3-D stack of at least 8 voxels per side, got shape {raw.shape}")
+    if not np.issubdtype(raw.dtype, np.number):
+        raise InputError(f"the stack has non-numeric type {raw.dtype}")
+    timings = {}
+    t0 = time.perf_counter()
+
+    def tick(name, step):
+        timings[name] = round(time.perf_counter() - t0 - sum(timings.values()), 3)
+        if progress is not None:
+            progress.update(step, force=True, stage=name)
+
+    # 1. denoise
+    f = denoise(raw, filter, filter_size)
+    tick("denoise", 1)
+    lo, hi = np.percentile(f[::2, ::2, ::2], [0.5, 99.5])
+    if not np.isfinite(lo) or hi - lo <= 0:
+        raise InputError("the stack is uniform (one grey level): nothing to segment")
+
+    # 2. container
+    cont = find_container(f, container)
+    nz, ny, nx = f.shape
+    if cont is not None:
+        r2d = _radius_map(f.shape, cont["centre"])
+        sample2d = r2d < cont["r_inner"]
+        wall2d = (r2d >= cont["r_inner"]) & (r2d < cont["r_outer"])
+        wm = 3.0 if wall_margin is None else float(wall_margin)
+        core2d = r2d < cont["r_inner"] - wm
+        # blur halo of the wall: measured outside the wall, subtracted inside it
+        dist_out = r2d - cont["r_outer"]
+        outside2d = r2d >= cont["r_outer"]
+        dist_in = cont["r_inner"] - r2d
+        halo_bins = np.arange(0.0, 6.0, 0.5)
+        base = cont["outside_level"]
+        far_out = outside2d & (dist_out > 6)
+        if far_out.any():
+            base = float(np.median(f[:, far_out][:: max(1, nz // 32)]))
+        corr2d = np.zeros((ny, nx), np.float32)
+        for b0 in halo_bins:  # 12 distance shells
+            ring_o = outside2d & (dist_out >= b0) & (dist_out < b0 + 0.5)
+            ring_i = sample2d & (dist_in >= b0) & (dist_in < b0 + 0.5)
+            if ring_o.sum() >= 4 and ring_i.any():
+                corr2d[ring_i] = max(float(np.median(f[:, ring_o][:: max(1, nz // 32)])) - base, 0.0)
+        f -= corr2d[None]
+        cont["halo_max"] = float(corr2d.max())
+    else:
+        centre = (ny / 2.0, nx / 2.0)
+        r2d = _radius_map(f.shape, centre)
+        sample2d = np.ones((ny, nx), bool)
+        wall2d = np.zeros((ny, nx), bool)
+        core2d = sample2d
+    tick("container", 2)
+
+    # 3. phase levels (Otsu, then cupping fit of phase-pure voxels)
+    vals = _subsample(f, np.broadcast_to(core2d[None], f.shape))
+    t_otsu = _otsu(vals)
+    lowc, highc = vals[vals <= t_otsu], vals[vals > t_otsu]
+    if lowc.size < 0.005 * vals.size or highc.size < 0.005 * vals.size:
+        raise InputError("the stack shows one phase only (no grains or no pore); check the file")
+    p0, g0 = np.median(lowc), np.median(highc)
+    noise = 0.5 * (np.subtract(*np.percentile(lowc, [75, 25])) + np.subtract(*np.percentile(highc, [75, 25]))) / 1.349
+    if g0 - p0 < 2.0 * noise:
+        raise InputError(f"contrast too low to threshold: grain-pore level difference {g0 - p0:.4g} is "
+                         f"{(g0 - p0) / max(noise, 1e-12):.2f} x the filtered noise; use a stronger filter "
+                         "or a better scan")
+    # levels from the raw stack (twice: from the Otsu guess, then from the
+    # volume-preserving threshold), solid fraction from the mean grey level
+    sample3 = np.broadcast_to(sample2d[None], f.shape)
+    solid = (f > t_otsu) & sample3
+    rng = np.random.default_rng(2)
+    cy, cx = np.nonzero(core2d)
+    pick = rng.integers(0, cy.size, 2_000_000)
+    zs, ys, xs = rng.integers(0, nz, pick.size), cy[pick], cx[pick]
+    fsub = f[zs, ys, xs].astype(np.float64)
+    solid_fraction = float("nan")
+    for it in range(2 if threshold == "volume" else 1):
+        P2, G2, pure_dist = _fit_levels(raw, solid, core2d, r2d, cupping=cupping)
+        if np.any(G2[core2d] - P2[core2d] <= 0):
+            raise InputError("contrast too low to threshold: grain and pore grey levels cross; "
+                             "check the stack")
+        if threshold == "volume":
+            acc = 0.0
+            inv2 = (1.0 / (G2 - P2)).astype(np.float32)
+            P2f = P2.astype(np.float32)
+            for k0 in range(0, nz, 16):  # slabs: no full-size float64 temporary
+                sl = raw[k0:k0 + 16].astype(np.float32)
+                if cont is not None:
+                    sl -= corr2d[None]
+                sl -= P2f[None]
+                sl *= inv2[None]
+                acc += float(sl[:, core2d].sum(dtype=np.float64))
+            del sl
+            solid_fraction = float(np.clip(acc / (core2d.sum() * nz), 0.0, 1.0))
+            if solid_fraction <= 0.002 or solid_fraction >= 0.998:
+                raise InputError(f"the stack shows one phase only (solid fraction {solid_fraction:.3f}); "
+                                 "nothing to split into grains")
+            u = (fsub - P2[ys, xs]) / (G2[ys, xs] - P2[ys, xs])
+            thr = float(np.quantile(u, 1.0 - solid_fraction))
+        else:
+            thr = float(np.median((t_otsu - P2[core2d]) / (G2[core2d] - P2[core2d])))
+        T2 = (P2 + thr * (G2 - P2)).astype(np.float32)
+        solid = (f > T2[None]) & sample3
+    opts["pure_distance_used"] = pure_dist
+    del f
+    tick("threshold", 4)
+
+    # 5. clean specks and closed holes
+    dt = _edt(solid, sampling=tuple(v / min(vs) for v in vs))
+    dmax_med = _median_peak(dt, solid)
+    vref = 4.0 / 3.0 * np.pi * dmax_med ** 3
+    ms = int(max(8, vref / 200)) if min_size is None else int(min_size)
+    hs = ms if hole_size is None else int(hole_size)
+    opts["min_size_used"], opts["hole_size_used"] = ms, hs
+    lab_s, n_s = ndi.label(solid)
+    sizes = np.bincount(lab_s.ravel(), minlength=n_s + 1)
+    small = sizes < ms
+    small[0] = False
+    if small.any():
+        solid[small[lab_s]] = False
+    del lab_s
+    poreimg = ~solid & sample3
+    lab_p, n_p = ndi.label(poreimg)
+    psz = np.bincount(lab_p.ravel(), minlength=n_p + 1)
+    border = np.zeros(n_p + 1, bool)
+    for face in (lab_p[0], lab_p[-1], lab_p[:, 0], lab_p[:, -1], lab_p[:, :, 0], lab_p[:, :, -1]):
+        border[np.unique(face)] = True
+    if cont is not None:
+        edge2d = sample2d & ~ndi.binary_erosion(sample2d)
+        border[np.unique(lab_p[:, edge2d])] = True
+    fill = (psz < hs) & ~border
+    fill[0] = False
+    if fill.any():
+        solid[fill[lab_p]] = True
+    del lab_p, poreimg
+    if not solid.any():
+        raise InputError("no grains found after thresholding; check the stack and --filter")
+    dt = _edt(solid, sampling=tuple(v / min(vs) for v in vs))
+    tick("clean", 5)
+
+    # 6. split touching grains
+    labels = split_grains(solid, dt, method=split, h=h, dt_sigma=dt_sigma, opts=opts)
+    del dt
+    n = int(labels.max())
+    if n < 1:
+        raise InputError("no grains found; check the stack, --filter and --h")
+    tick("split", 6)
+
+    # assemble
+    labels = labels.astype(np.int32, copy=False)
+    if cont is not None:
+        wall3 = np.broadcast_to(wall2d[None], labels.shape)
+        labels[wall3] = -1
+        out2d = ~sample2d & ~wall2d
+        labels[np.broadcast_to(out2d[None], labels.shape)] = -2
+    pore = labels == 0
+    table = grain_table(labels, vs, origin=origin, areas=areas)
+    if cont is not None:
+        nearwall = np.zeros(int(labels.max()) + 1, bool)
+        ring = sample2d & ~ndi.binary_erosion(sample2d)
+        nearwall[np.unique(labels[:, ring])] = True
+        nearwall[0] = False
+        touches_wall = nearwall[table["grain_id"]]
+    else:
+        touches_wall = np.zeros(len(table["grain_id"]), bool)
+    table["touches_wall"] = touches_wall
+    tick("table", 7)
+    n_sample = int((labels >= 0).sum())
+    porosity = float(pore.sum() / max(n_sample, 1))
+    if cont is not None:
+        cinfo = {"kind": "cylinder",
+                 "centre_x": cont["centre"][1] * vs[2] + origin[2],
+                 "centre_y": cont["centre"][0] * vs[1] + origin[1],
+                 "r_inner": cont["r_inner"] * vs[2], "r_outer": cont["r_outer"] * vs[2]}
+    else:
+        cinfo = {"kind": "none"}
+    attrs = dict(
+        format="lbdem-seg-1",
+        voxel_size=vs, units="m", origin=origin,
+        source=str(attrs_in.get("source", attrs_in.get("path", ""))),
+        options=json.dumps(opts),
+        porosity=porosity, n_grains=int(len(table["grain_id"])),
+        solid_fraction_grey=solid_fraction, threshold_normalised=thr,
+        container=json.dumps(cinfo), timings=json.dumps(timings),
+    )
+    return _to_dataset(labels, pore, table, attrs)
+
+
+def _median_peak(dt, solid):
+    """Median of the local maxima of the distance transform (a grain radius, voxels)."""
+    from scipy import ndimage as ndi
+
+    sub = dt[::2, ::2, ::2] if dt.size > 8_000_000 else dt
+    mx = ndi.maximum_filter(sub, size=5)
+    pk = (sub == mx) & (sub > 1.0)
+    v = sub[pk]
+    if v.size == 0:
+        v = dt[solid]
+        return float(np.median(v)) if v.size else 1.0
+    return float(np.median(v)) * (1.0 if sub is dt else 1.0)
+
+
+def split_grains(solid, dt=None, *, method="hmax", h=None, dt_sigma=0.5, opts=None):
+    """Split a binary solid image into grains (marker-based watershed on the distance map).
+
+    Parameters
+    ----------
+    solid : (nz, ny, nx) bool
+    dt : float array, optional
+        Distance transform of ``solid`` (voxels).
+    method : {"hmax", "snow"}
+        ``hmax``: markers are the h-maxima of the smoothed distance transform;
+        ``snow``: porespy's SNOW peaks (``porespy.filters.snow_partitioning``).
+    h : float, optional
+        Marker height for ``hmax`` in voxels (default 0.15 x median peak, >= 1).
+    dt_sigma : float
+        Smoothing of the distance transform (voxels).
+    opts : dict, optional
+        Receives the values actually used (``h_used``).
+
+    Returns
+    -------
+    int32 label image (0 = pore).
+    """
+    from scipy import ndimage as ndi
+    from skimage.segmentation import watershed
+
+    if dt is None:
+        dt = _edt(solid)
+    if method == "snow":
+        import porespy as ps
+
+        res = ps.filters.snow_partitioning(solid, dt=dt, sigma=dt_sigma)
+        labels = res.regions.astype(np.int32)
+    else:
+        from skimage.morphology import h_maxima
+
+        dts = ndi.gaussian_filter(dt, dt_sigma) if dt_sigma > 0 else dt
+        if h is None:
+            h = max(1.0, 0.15 * _median_peak(dts, solid))
+        if opts is not None:
+            opts["h_used"] = float(h)
+        peaks = h_maxima(dts, h)
+        peaks &= solid
+        markers, _ = ndi.label(peaks, structure=np.ones((3, 3, 3)))
+        del peaks
+        labels = watershed(-dts, markers, mask=solid).astype(np.int32)
+        del markers
+    # relabel 1..N consecutively
+    used = np.unique(labels)
+    used = used[used > 0]
+    lut = np.zeros(int(labels.max()) + 1, np.int32)
+    lut[used] = np.arange(1, used.size + 1, dtype=np.int32)
+    return lut[labels]
+
+
+# --------------------------------------------------------------------------- dataset / io
+_TABLE_DIMS = {
+    "grain_id": ("grain",), "volume": ("grain",), "equivalent_diameter": ("grain",),
+    "surface_area": ("grain",), "sphericity": ("grain",), "centroid": ("grain", "xyz"),
+    "moments": ("grain", "principal"), "axes": ("grain", "xyz", "principal"),
+    "orientation": ("grain", "wxyz"), "bbox": ("grain", "bbox_index"),
+    "touches_border": ("grain",), "touches_wall": ("grain",), "voxel_count": ("grain",),
+}
+_UNITS = {"volume": "m^3", "equivalent_diameter": "m", "surface_area": "m^2", "centroid": "m",
+          "moments": "m^5 (per unit density)", "bbox": "voxel index z0 y0 x0 z1 y1 x1 (end exclusive)"}
+
+
+def _to_dataset(labels, pore, table, attrs):
+    import xarray as xr
+
+    from .io import as_dataarray
+
+    vs = attrs["voxel_size"]
+    lab = as_dataarray(labels, vs, name="labels", origin=attrs.get("origin", (0.0, 0.0, 0.0)))
+    ds = xr.Dataset({"labels": lab, "pore": (lab.dims, pore)})
+    ds["labels"].attrs = {"meaning": "0 pore, 1..N grains, -1 container wall, -2 outside the sample"}
+    ds["pore"].attrs = {"meaning": "True = pore inside the sample"}
+    for k, v in table.items():
+        dims = _TABLE_DIMS.get(k, ("grain",) + tuple(f"{k}_{i}" for i in range(np.ndim(v) - 1)))
+        ds[k] = (dims, np.asarray(v))
+        if k in _UNITS:
+            ds[k].attrs["units"] = _UNITS[k]
+    ds = ds.assign_coords(grain=np.asarray(table["grain_id"]))
+    ds.attrs = dict(attrs)
+    return ds
+
+
+def write_seg(ds, path, *, compression=1):
+    """Write a segmentation Dataset to ``seg.h5`` (layout in the module docstring).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset from :func:`segment`
+    path : str or Path
+    compression : int
+        gzip level of the image datasets (0 = none).
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    import h5py
+
+    from .io import atomic_path
+
+    kw = dict(compression="gzip", compression_opts=int(compression), shuffle=True,
+              chunks=True) if compression else {}
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as fh:
+            fh.create_dataset("labels", data=np.asarray(ds["labels"].values, np.int32), **kw)
+            fh["labels"].attrs["meaning"] = ds["labels"].attrs.get("meaning", "")
+            fh.create_dataset("pore", data=np.asarray(ds["pore"].values, bool), **kw)
+            fh["pore"].attrs["meaning"] = "True = pore inside the sample"
+            for k, v in ds.attrs.items():
+                fh.attrs[k] = np.asarray(v) if isinstance(v, (tuple, list)) else v
+            g = fh.create_group("grains")
+            for k in _TABLE_DIMS:
+                if k in ds:
+                    g.create_dataset(k, data=np.asarray(ds[k].values))
+                    if k in _UNITS:
+                        g[k].attrs["units"] = _UNITS[k]
+    from pathlib import Path
+
+    return Path(path)
+
+
+def read_seg(path):
+    """Read ``seg.h5`` back as the Dataset that :func:`segment` returns.
+
+    Raises
+    ------
+    InputError
+        If the file is missing or is not an lbdem segmentation.
+    """
+    from pathlib import Path
+
+    import h5py
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such segmentation file; run 'lbdem segment' first")
+    try:
+        fh = h5py.File(p, "r")
+    except OSError as exc:
+        raise InputError(f"{p}: not an HDF5 file ({exc})") from None
+    with fh:
+        if "labels" not in fh or "grains" not in fh:
+            raise InputError(f"{p}: not an lbdem segmentation (no /labels or /grains); run 'lbdem segment'")
+        labels = fh["labels"][...]
+        pore = fh["pore"][...].astype(bool)
+        attrs = {}
+        for k, v in fh.attrs.items():
+            if isinstance(v, bytes):
+                v = v.decode()
+            elif isinstance(v, np.ndarray):
+                v = tuple(v.tolist())
+            elif isinstance(v, np.generic):
+                v = v.item()
+            attrs[k] = v
+        table = {k: fh["grains"][k][...] for k in fh["grains"]}
+    attrs["voxel_size"] = tuple(float(v) for v in attrs["voxel_size"])
+    attrs["origin"] = tuple(float(v) for v in attrs.get("origin", (0.0, 0.0, 0.0)))
+    return _to_dataset(labels, pore, table, attrs)
+
+
+def seg_profiles(seg, *, grain_diameter=None, margin=None):
+    """Bed porosity profiles of a segmentation via ``lbdem.analysis.porosity_profiles``.
+
+    Parameters
+    ----------
+    seg : xarray.Dataset from :func:`segment` / :func:`read_seg`
+    grain_diameter : float, optional
+        m; default the median equivalent diameter of the grains not touching the border.
+    margin : float, optional
+        Central-region margin, m (default of ``porosity_profiles``: two diameters).
+
+    Returns
+    -------
+    xarray.Dataset (see ``lbdem.analysis.porosity_profiles``).
+    """
+    from .analysis import porosity_profiles
+
+    labels = seg["labels"].values
+    vs = tuple(seg.attrs["voxel_size"])
+    if grain_diameter is None:
+        d = seg["equivalent_diameter"].values
+        inner = ~seg["touches_border"].values.astype(bool)
+        grain_diameter = float(np.median(d[inner] if inner.any() else d))
+    cinfo = json.loads(seg.attrs.get("container", '{"kind": "none"}'))
+    cyl = None
+    if cinfo.get("kind") == "cylinder":
+        origin = seg.attrs.get("origin", (0.0, 0.0, 0.0))
+        cyl = {"centre_x": cinfo["centre_x"] - origin[2], "centre_y": cinfo["centre_y"] - origin[1],
+               "radius": cinfo["r_inner"]}
+    return porosity_profiles(labels == 0, vs, sample=labels >= 0, cylinder=cyl,
+                             grain_diameter=grain_diameter, margin=margin,
+                             origin=tuple(seg.attrs.get("origin", (0.0, 0.0, 0.0))))
+
+
+# --------------------------------------------------------------------------- scoring
+def score(labels, truth_labels, *, truth_volume=None, voxel_volume=1.0, iou=0.8):
+    """Accuracy of a segmentation against a ground-truth label image.
+
+    Grain scores count the true grains with at least half their volume inside the
+    image (``truth_volume``, full volumes, m^3; all grains when None); caps cut by
+    the border are scored by porosity only.
+
+    Parameters
+    ----------
+    labels, truth_labels : (nz, ny, nx) int arrays
+        0 pore, 1..N grains, negative outside the sample.
+    truth_volume : (N_t + 1,) or dict {id: volume}, optional
+        Full volume of each true grain, m^3 (indexed by label).
+    voxel_volume : float
+        m^3, to compare ``truth_volume`` with voxel counts.
+    iou : float
+        Intersection-over-union a one-to-one match needs.
+
+    Returns
+    -------
+    dict
+        ``porosity``, ``porosity_true``, ``porosity_error`` (absolute),
+        ``n_true`` (scored true grains), ``n_found`` (found grains whose largest
+        overlap is a scored true grain, plus spurious ones overlapping no grain),
+        ``count_error`` (relative), ``matched_fraction`` (scored true grains matched
+        one-to-one with IoU >= ``iou``), ``volume_error_median`` (median of the signed
+        relative volume errors of matched grains), ``volume_error_abs_median``,
+        ``adapted_rand_error`` (scikit-image, over the voxels that are grain in both
+        images, so that it measures splits and merges, not the pore boundary).
+    """
+    from skimage.metrics import adapted_rand_error
+
+    s = np.asarray(labels)
+    t = np.asarray(truth_labels)
+    if s.shape != t.shape:
+        raise InputError(f"segmentation shape {s.shape} differs from the truth {t.shape}")
+    samp_t = t >= 0
+    por_t = float((t == 0).sum() / max(samp_t.sum(), 1))
+    por_s = float((s == 0).sum() / max((s >= 0).sum(), 1))
+    nt = int(max(t.max(), 0))
+    ns = int(max(s.max(), 0))
+    tc = np.bincount(np.clip(t, 0, None).ravel(), minlength=nt + 1)
+    sc = np.bincount(np.clip(s, 0, None).ravel(), minlength=ns + 1)
+    if truth_volume is None:
+        scored = tc > 0
+    else:
+        if isinstance(truth_volume, dict):
+            tv = np.zeros(nt + 1)
+            for k, v in truth_volume.items():
+                if 0 < int(k) <= nt:
+                    tv[int(k)] = v
+        else:
+            tv = np.zeros(nt + 1)
+            n_ = min(len(truth_volume), nt + 1)
+            tv[:n_] = np.asarray(truth_volume)[:n_]
+        scored = (tc > 0) & (tc * voxel_volume >= 0.5 * tv)
+    scored[0] = False
+    # contingency of (truth, seg) over voxels where either is a grain
+    both = (np.clip(t, 0, None).astype(np.int64) * (ns + 1) + np.clip(s, 0, None)).ravel()
+    keys, cnt = np.unique(both, return_counts=True)
+    ti, si = keys // (ns + 1), keys % (ns + 1)
+    # each seg grain's largest overlap (truth label, 0 = pore)
+    m = si > 0
+    order = np.lexsort((-cnt[m], si[m]))
+    si_m, ti_m = si[m][order], ti[m][order]
+    first = np.r_[True, si_m[1:] != si_m[:-1]]
+    owner = np.zeros(ns + 1, np.int64)
+    owner[si_m[first]] = ti_m[first]
+    has_seg = np.zeros(ns + 1, bool)
+    has_seg[si_m] = True
+    n_found = int((has_seg & (scored[owner] | (owner == 0)))[1:].sum())
+    n_true = int(scored.sum())
+    g = (ti > 0) & (si > 0)
+    inter = cnt[g]
+    ious = inter / (tc[ti[g]] + sc[si[g]] - inter)
+    ok = ious >= max(iou, 0.5)  # IoU > 0.5 makes a match one-to-one
+    mt, ms_ = ti[g][ok], si[g][ok]
+    sel = scored[mt]
+    mt, ms_ = mt[sel], ms_[sel]
+    verr = (sc[ms_] - tc[mt]) / tc[mt]
+    both_g = (t > 0) & (s > 0)
+    are = float(adapted_rand_error(np.where(both_g, t, 0), np.where(both_g, s, 0))[0])
+    return {
+        "porosity": por_s, "porosity_true": por_t, "porosity_error": por_s - por_t,
+        "n_true": n_true, "n_found": n_found,
+        "count_error": (n_found - n_true) / max(n_true, 1),
+        "matched_fraction": float(mt.size / max(n_true, 1)),
+        "volume_error_median": float(np.median(verr)) if verr.size else float("nan"),
+        "volume_error_abs_median": float(np.median(np.abs(verr))) if verr.size else float("nan"),
+        "adapted_rand_error": are,
+    }
