@@ -8,9 +8,14 @@ Usage::
 
 What it measures (issue 3, Performance), all in the same run:
 
-1. Memory bandwidth, STREAM-like (``stream.py``), before and after the LBM runs; the
-   larger of the two ordinary-store copy figures is the roofline bandwidth (a lower
-   one would flatter the kernels).  Bytes = read + write, write-allocate not counted.
+1. Memory bandwidth, STREAM-like (``stream.py``: copy with ordinary stores, memcpy,
+   in-place update, triad), by the driver before and after everything, and again
+   inside each lbdem case's process right before and after its timed steps.  Bytes =
+   read + write, write-allocate not counted.  A case's roofline bandwidth is the best
+   figure any loop reached in its process (the larger of before/after: a lower one
+   would flatter the kernel); for in-place (AA) streaming that is the in-place update
+   loop, which has the same access pattern (no write-allocate).  The fraction of the
+   ordinary-store copy is reported beside it.
 2. lbdem ``Solver`` (TRT, tau = 1, periodic, Guo body force 1e-6) in float64 and
    float32 on
    * ``box``:  a 128^3 periodic box, 99.9 % fluid (one centred sphere, c = 0.001);
@@ -20,7 +25,7 @@ What it measures (issue 3, Performance), all in the same run:
    Each case runs in a fresh subprocess (so that its peak RSS is its own): build the
    solver (``setup_s``), ``step(warm)``, then ``--reps`` timed ``step(--steps)``
    calls; the median is reported.  MLUPS = fluid nodes x steps / s.  Roofline
-   fraction = MLUPS x ``bytes_per_update`` / copy bandwidth.  Memory: ``nbytes /
+   fraction = MLUPS x ``bytes_per_update`` / roofline bandwidth.  Memory: ``nbytes /
    n_fluid`` (the solver's own arrays), tracemalloc peak during construction + one
    step, and peak RSS minus RSS before construction, each per fluid voxel.
    ``$LBDEM_BENCH_SOLVER=module:Class`` times a drop-in with the same interface instead.
@@ -164,9 +169,12 @@ def worker(case, precision, n, steps, reps, warm, stream_mbytes=400.0):
     rec["mlups"] = nf * steps / med * 1e-6
     rec["mlups_all"] = [nf * steps / t * 1e-6 for t in times]
     bpu = rec["bytes_per_update"]
-    rec["roof_mlups"] = rec["copy_Bps"] / bpu * 1e-6
-    rec["roof_frac"] = rec["mlups"] * 1e6 * bpu / rec["copy_Bps"]
-    rec["strict_frac"] = rec["mlups"] * 1e6 * bpu / rec["best_Bps"]
+    # roofline: the best compulsory-traffic bandwidth any STREAM-like loop reached in this
+    # process (an in-place AA kernel has no write-allocate, so its ceiling is the in-place
+    # update loop, not the ordinary-store copy); the copy-based fraction is reported too
+    rec["roof_mlups"] = rec["best_Bps"] / bpu * 1e-6
+    rec["roof_frac"] = rec["mlups"] * 1e6 * bpu / rec["best_Bps"]
+    rec["copy_frac"] = rec["mlups"] * 1e6 * bpu / rec["copy_Bps"]
     for attr in ("layout", "streaming", "kernel", "describe"):  # whatever the solver says about itself
         v = getattr(s, attr, None)
         if v is not None and not callable(v):
@@ -269,16 +277,17 @@ def build_report(meta, bw, cases, peer):
                  f"{b['memcpy_Bps'] / 1e9:.2f} | {b['update_Bps'] / 1e9:.2f} | {b.get('triad_Bps', 0) / 1e9:.2f} |")
     L.append("")
     L.append("These are measured by the driver before and after all runs (machine state). Each lbdem case "
-             "measures the copy again in its own process right before and after its timed steps and uses the "
-             "larger of the two as its roofline bandwidth (column 'copy GB/s'); the strict fraction uses the "
-             "best of copy, memcpy and in-place update there.")
+             "measures them again in its own process right before and after its timed steps; its roofline "
+             "bandwidth is the best figure any loop reached there ('best GB/s', in practice the in-place update, "
+             "which is the access pattern of in-place AA streaming: no write-allocate), and the fraction of the "
+             "ordinary-store copy is shown beside it.")
     L.append("")
     L.append("## lbdem Solver (TRT, tau = 1, periodic, Guo body force)")
     L.append("")
     L.append("| case | precision | porosity | fluid nodes | setup s | ms/step | MLUPS | bytes/update | "
-             "copy GB/s (same process) | roofline MLUPS | roofline fraction | strict fraction | nbytes/fluid B | tracemalloc peak/fluid B | "
+             "copy GB/s (same process) | best GB/s (same process) | roofline MLUPS | roofline fraction | fraction of copy | nbytes/fluid B | tracemalloc peak/fluid B | "
              "peak RSS delta/fluid B |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     summ = {}
     for key, c in cases.items():
         if "error" in c:
@@ -288,8 +297,9 @@ def build_report(meta, bw, cases, peer):
         nf = c["n_fluid"]
         rss = "n/a" if c.get("peak_rss_delta_B") is None else f"{c['peak_rss_delta_B'] / nf:.0f}"
         L.append(f"| {key[0]} | {key[1]} | {c['porosity']:.4f} | {nf} | {c['setup_s']:.2f} | "
-                 f"{c['s_per_step'] * 1e3:.2f} | {c['mlups']:.1f} | {bpu:.0f} | {c['copy_Bps'] / 1e9:.1f} | {c['roof_mlups']:.1f} | "
-                 f"{c['roof_frac']:.2f} | {c['strict_frac']:.2f} | {c['nbytes'] / nf:.0f} | "
+                 f"{c['s_per_step'] * 1e3:.2f} | {c['mlups']:.1f} | {bpu:.0f} | {c['copy_Bps'] / 1e9:.1f} | "
+                 f"{c['best_Bps'] / 1e9:.1f} | {c['roof_mlups']:.1f} | "
+                 f"{c['roof_frac']:.2f} | {c['copy_frac']:.2f} | {c['nbytes'] / nf:.0f} | "
                  f"{c['tracemalloc_peak_B'] / nf:.0f} | {rss} |")
     L.append("")
     if peer.get("records"):
@@ -334,7 +344,7 @@ def build_report(meta, bw, cases, peer):
                      f"{_f(ratio, '{:.2f}')} | >= {target:.2f} | {res} |")
             summ[f"box_{prec}_vs_lbmpy_{what}"] = ratio
         L.append(f"| box {prec}: fraction of roofline ({box['bytes_per_update']:.0f} B/update, "
-                 f"{box['copy_Bps'] / 1e9:.1f} GB/s) | {m:.1f} MLUPS | {box['roof_mlups']:.1f} MLUPS | "
+                 f"{box['best_Bps'] / 1e9:.1f} GB/s) | {m:.1f} MLUPS | {box['roof_mlups']:.1f} MLUPS | "
                  f"{box['roof_frac']:.2f} | >= 0.50 | {_pf(box['roof_frac'] >= 0.5)} |")
         summ[f"box_{prec}_roofline"] = box["roof_frac"]
         summ[f"box_{prec}_mlups"] = m
@@ -357,9 +367,9 @@ def build_report(meta, bw, cases, peer):
                 summ["pack_float64_peak_rss_per_fluid"] = rss
     L.append("")
     L.append("Notes: MLUPS = fluid nodes x steps / wall time of whole `step(n)` calls. Roofline fraction = "
-             "MLUPS x bytes_per_update (the solver's own count for its layout) / copy bandwidth; the copy uses "
-             "ordinary stores like the kernels, and both figures leave the write-allocate traffic out. "
-             "\"strict\" divides by the best bandwidth any loop reached (in-place update or non-temporal memcpy). "
+             "MLUPS x bytes_per_update (the solver's own count for its layout) / best bandwidth measured in the "
+             "same process (copy, non-temporal memcpy or in-place update; write-allocate traffic not counted). "
+             "lbmpy's fraction uses the ordinary-store copy measured around its run (A-B layout, ordinary stores). "
              "Timings on a shared 2-core machine move with the other jobs' load; ratios are from the same run.")
     return "\n".join(L) + "\n", summ
 
@@ -451,7 +461,7 @@ def main(argv=None):
             cases[key] = recs[0]
             continue
         c = dict(ok[0])
-        for fld in ("mlups", "s_per_step", "setup_s", "roof_mlups", "roof_frac", "strict_frac", "copy_Bps"):
+        for fld in ("mlups", "s_per_step", "setup_s", "roof_mlups", "roof_frac", "copy_frac", "copy_Bps", "best_Bps"):
             c[fld] = _median([r[fld] for r in ok])
         cases[key] = c
     if peer_runs:
