@@ -19,13 +19,13 @@ body-frame vectors to the lab frame; images [z, y, x], voxel i's centre at
 Shapes (body frame: origin at the centroid, axes principal)
     ``{"kind": "sphere", "radius": r}``;
     ``{"kind": "cylinder", "radius": r, "length": L}`` (axis along body z);
-    ``{"kind": "levelset", "sdf": (nz, ny, nx), "sdf_origin": (x0, y0, z0),
-    "sdf_spacing": (dx, dy, dz), "frame_centroid": (3,), "frame_rotation": (3, 3),
-    "volume": V, "grain_id": id, "library": path}``: the signed distance (m,
-    negative inside) on the grain's own grid; a body-frame point ``p`` sits at
-    ``frame_centroid + frame_rotation @ p`` in that grid's coordinates, and sample
-    ``(i, j, k)`` of ``sdf`` (index [z, y, x]) at
-    ``sdf_origin + ((k, j, i) + 0.5) * sdf_spacing``.
+    ``{"kind": "levelset", "sdf": (nz, ny, nx), "origin": (x0, y0, z0),
+    "spacing": (dz, dy, dx), "nodes": (M, 3), "volume": V, "moments": (3,),
+    "grain_id": id, "library": path}``: the signed distance (m, negative inside)
+    on a grid in the BODY frame, as :class:`lbdem.dem.LevelSetShape` holds it:
+    sample ``[i, j, k]`` (index [z, y, x]) sits at body point
+    ``origin + (k dx, j dy, i dz)``; ``grain_id`` and ``library`` refer back to the
+    grain library it was resampled from.
 
 YAML particle spec (``config/particles/*.yaml``)::
 
@@ -99,19 +99,7 @@ def shape_bounding_radius(shape):
     if k == "levelset":
         if "bounding_radius" in shape:
             return float(shape["bounding_radius"])
-        sdf = np.asarray(shape["sdf"])
-        nz, ny, nx = sdf.shape
-        h = np.asarray(shape["sdf_spacing"], float)
-        o = np.asarray(shape["sdf_origin"], float)
-        # corners of the sdf box, in the body frame
-        cs = np.array([[i, j, k] for i in (0, nx) for j in (0, ny) for k in (0, nz)], float)
-        pts = o + cs * h - np.asarray(shape["frame_centroid"], float)
-        inside = sdf <= 0
-        if inside.any():
-            kz, jy, ix = np.nonzero(inside)
-            g = o + (np.stack([ix, jy, kz], -1) + 0.5) * h - np.asarray(shape["frame_centroid"], float)
-            return float(np.sqrt((g**2).sum(1)).max() + 0.5 * np.linalg.norm(h))
-        return float(np.sqrt((pts**2).sum(1)).max())
+        return float(np.max(np.linalg.norm(shape["nodes"], axis=1)) + np.max(shape["spacing"]))
     raise InputError(f"unknown shape kind {k!r} (sphere, cylinder, levelset)")
 
 
@@ -222,8 +210,8 @@ def read_particle_spec(path):
             raise InputError(f"{path}: particles[{n}] must be a mapping with shape, diameter, count")
         kind = p.get("shape", "sphere")
         d = _positive(p.get("diameter"), f"particles[{n}].diameter (m)", path)
-        if d > 1.0:
-            raise InputError(f"{path}: particles[{n}].diameter = {d} looks like mm; give metres")
+        if d > 0.1:
+            raise InputError(f"{path}: particles[{n}].diameter = {d} m looks like mm; give metres")
         c = p.get("count")
         if not isinstance(c, int) or c < 0:
             raise InputError(f"{path}: particles[{n}].count must be a non-negative integer, got {c!r}")
@@ -320,68 +308,48 @@ def _library_grains(lib):
 
 
 def _get(g, name, default=None):
-    if isinstance(g, dict):
-        return g.get(name, default)
-    return getattr(g, name, default)
-
-
-def _quat_from_matrix(R):
-    """Unit quaternion (w, x, y, z) of a proper rotation matrix."""
-    R = np.asarray(R, float)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
-        q = [0.0] * 4
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.array(q)
-    return q / np.linalg.norm(q) * (1 if q[0] >= 0 else -1)
+    try:
+        return g[name]
+    except (KeyError, TypeError, IndexError):
+        return getattr(g, name, default)
 
 
 def _levelset_shape_from_grain(g, path):
-    """Shape dict, segmented centroid and segmented orientation of a library grain."""
-    sdf = _get(g, "sdf")
-    if sdf is None:
-        raise InputError(f"{path}: grain {_get(g, 'id', '?')} has no sdf")
-    sdf = np.asarray(sdf, np.float32)
-    spacing = np.asarray(_get(g, "spacing"), float)
-    if spacing.size == 1:
-        spacing = np.repeat(spacing, 3)
-    origin = np.asarray(_get(g, "origin"), float)
-    centroid = np.asarray(_get(g, "centroid"), float)
-    R = np.asarray(_get(g, "orientation"), float)
-    if R.shape == (4,):  # quaternion body -> image
-        from .dem.scenes import quat_to_matrix
+    """Shape dict, segmented centroid and orientation of one library grain.
 
-        R = quat_to_matrix(R)
-    # library arrays are [z, y, x]; lbdem.grains stores origin/spacing as (z, y, x)
-    # and centroid as (x, y, z) (see its docstring).  Reorder origin/spacing to x, y, z.
-    order = _get(g, "axis_order", "zyx")
-    if order == "zyx":
-        origin_xyz = origin[::-1].copy()
-        spacing_xyz = spacing[::-1].copy()
-    else:
-        origin_xyz, spacing_xyz = origin, spacing
-    shape = {
+    The lab-frame sdf of the library is resampled into the body frame by
+    :meth:`lbdem.dem.LevelSetShape.from_library_grain`; the dict keeps that body
+    grid, so a packing is self-contained.
+    """
+    from .dem.bodies import LevelSetShape
+
+    ls = LevelSetShape.from_library_grain(g)
+    shape = levelset_dict(ls)
+    gid = _get(g, "id", None)
+    if gid is None and hasattr(g, "name"):
+        gid = str(g.name).rsplit("/", 1)[-1]
+    try:
+        shape["grain_id"] = int(gid)
+    except (TypeError, ValueError):
+        shape["grain_id"] = -1
+    shape["library"] = str(path)
+    centroid = np.asarray(_get(g, "centroid")[()], float).reshape(3)
+    q = np.asarray(_get(g, "orientation")[()], float).reshape(4)
+    return shape, centroid, q / np.linalg.norm(q)
+
+
+def levelset_dict(ls):
+    """Shape dict of a :class:`lbdem.dem.LevelSetShape` (body-frame grid)."""
+    return {
         "kind": "levelset",
-        "sdf": sdf,
-        "sdf_origin": origin_xyz,
-        "sdf_spacing": spacing_xyz,
-        "frame_centroid": centroid,
-        "frame_rotation": R,
-        "volume": float(_get(g, "volume")),
-        "grain_id": int(_get(g, "id", -1)),
-        "library": str(path),
+        "sdf": np.asarray(ls.sdf, np.float32),
+        "origin": np.asarray(ls.origin, float),
+        "spacing": np.asarray(ls.spacing, float),
+        "nodes": np.asarray(ls.nodes, float),
+        "volume": float(ls.volume),
+        "moments": np.asarray(ls.moments, float),
+        "bounding_radius": float(ls.bound) + float(np.max(ls.spacing)),
     }
-    shape["bounding_radius"] = shape_bounding_radius(shape)
-    return shape, centroid, _quat_from_matrix(R)
 
 
 # ---------------------------------------------------------------------------
@@ -704,15 +672,13 @@ def _shape_tables(shapes):
             offs[i] = off
             flats.append(sdf.ravel())
             off += sdf.size
-            # continuous index (z, y, x) = ((C + Rf p) - o) / h - 0.5, per xyz component
-            o = np.asarray(s["sdf_origin"], float)
-            hh = np.asarray(s["sdf_spacing"], float)
-            C = np.asarray(s["frame_centroid"], float)
-            Rf = np.asarray(s["frame_rotation"], float)
-            M = Rf / hh[:, None]
-            bb = (C - o) / hh - 0.5
-            A[i] = M[::-1]
-            b[i] = bb[::-1]
+            # continuous index (z, y, x) of body point p: (p_axis - origin_axis) / h_axis
+            o = np.asarray(s["origin"], float)  # body (x, y, z) of voxel [0, 0, 0]'s centre
+            dz, dy, dx = np.asarray(s["spacing"], float)
+            A[i, 0, 2] = 1.0 / dz
+            A[i, 1, 1] = 1.0 / dy
+            A[i, 2, 0] = 1.0 / dx
+            b[i] = (-o[2] / dz, -o[1] / dy, -o[0] / dx)
         else:
             raise InputError(f"unknown shape kind {s['kind']!r}")
     flat = np.concatenate(flats) if flats else np.zeros(1)

@@ -234,7 +234,7 @@ def _dem_container(c):
     from . import Container
 
     if c["kind"] == "cylinder":
-        return Container.cylinder(tuple(c["centre"]), c["radius"], c["lo"][2], c["hi"][2])
+        return Container.cylinder(tuple(c["centre"]), c["radius"], c["lo"][2], None)  # open top
     if c["kind"] == "periodic":
         return Container.periodic(tuple(c["lo"]), tuple(c["hi"]))
     return Container.box(tuple(c["lo"]), tuple(c["hi"]), periodic=tuple(c["periodic"]), floor=True)
@@ -250,7 +250,8 @@ def _dem_shapes(source):
         elif s["kind"] == "cylinder":
             out.append(CylinderShape(s["radius"], s["length"]))
         else:
-            out.append(LevelSetShape.from_library_grain(source.grains[i]))
+            out.append(LevelSetShape(s["sdf"], s["spacing"], s["origin"], s["nodes"], s["volume"],
+                                     s["moments"]))
     return out
 
 
