@@ -207,20 +207,35 @@ def find_container(filtered, mode="auto"):
     """
     if mode == "none":
         return None
+    from scipy import ndimage as ndi
+
     nz, ny, nx = filtered.shape
     step = max(1, nz // 64)
     sub = filtered[::step]
     col_mean = sub.mean(axis=0)
     col_std = sub.std(axis=0)
-    # overall contrast scale from the whole image
-    lo, hi = np.percentile(sub[:, ::2, ::2], [2, 98])
-    contrast = max(float(hi - lo), 1e-12)
+    # grain-pore contrast of the bed from the central quarter of the columns
+    cy0, cx0 = ny // 4, nx // 4
+    centre = sub[:, cy0:ny - cy0, cx0:nx - cx0]
+    t0 = _otsu(_subsample(centre, n=500_000))
+    cvals = _subsample(centre, n=500_000)
+    p_bed, g_bed = np.median(cvals[cvals <= t0]), np.median(cvals[cvals > t0])
+    contrast = max(float(g_bed - p_bed), 1e-12)
     homog = col_std < 0.12 * contrast
+    corners = np.zeros((ny, nx), bool)
+    ky, kx = max(1, ny // 16), max(1, nx // 16)
+    for sy in (slice(0, ky), slice(ny - ky, ny)):
+        for sx in (slice(0, kx), slice(nx - kx, nx)):
+            corners[sy, sx] = True
+    dark = float(np.median(col_mean[corners & homog])) if (corners & homog).any() else float(p_bed)
     found = None
-    if homog.sum() > 0.02 * ny * nx and (~homog).sum() > 0.05 * ny * nx:
-        levels = col_mean[homog]
-        dark = np.percentile(levels, 5)
-        wall = homog & (col_mean > dark + 0.25 * contrast)
+    cand = (homog & (np.abs(col_mean - p_bed) > 0.3 * contrast)
+            & (np.abs(col_mean - dark) > 0.3 * contrast))
+    if cand.sum() >= 20:
+        lab2, nlab = ndi.label(cand, structure=np.ones((3, 3)))
+        sizes = np.bincount(lab2.ravel())
+        sizes[0] = 0
+        wall = lab2 == sizes.argmax()
         if wall.sum() >= 20:
             yy, xx = np.nonzero(wall)
             y = yy + 0.5
@@ -240,20 +255,30 @@ def find_container(filtered, mode="auto"):
                 yg, xg = np.mgrid[0:ny, 0:nx] + 0.5
                 rg = np.hypot(yg - cy, xg - cx)
                 inner = (rg < ri) & ~homog
-                bed_level = np.median(col_mean[inner]) if inner.any() else dark
+                bed_level = np.median(col_mean[inner]) if inner.any() else p_bed
                 wall_level = np.median(col_mean[wall])
-                half = 0.5 * (wall_level + max(bed_level, dark))
+                half_in = 0.5 * (wall_level + bed_level)
+                half_out = 0.5 * (wall_level + dark)
                 bins = np.arange(0, rg.max() + 1.0, 0.5)
                 idx = np.digitize(rg.ravel(), bins)
                 prof = np.bincount(idx, col_mean.ravel(), bins.size + 1) / np.maximum(
                     np.bincount(idx, None, bins.size + 1), 1)
-                cen = bins - 0.25
-                above = np.nonzero(prof[1:] > half)[0]
-                if above.size:
-                    # inner and outer half-level crossings
-                    k_in, k_out = above[0] + 1, above[-1] + 1
-                    ri = float(cen[k_in])
-                    ro = float(cen[k_out]) + 0.5
+                cen = np.append(bins, bins[-1] + 0.5) - 0.25  # centre of prof[k]
+                s_in = 1.0 if wall_level > bed_level else -1.0
+                s_out = 1.0 if wall_level > dark else -1.0
+                near = (cen > ri - 4) & (cen < ro + 4)
+                k_ins = np.nonzero(near & (s_in * (prof - half_in) > 0))[0]
+                k_outs = np.nonzero(near & (s_out * (prof - half_out) > 0))[0]
+
+                def cross(k0, k1, half):  # half-level crossing between bin centres k0, k1
+                    p0, p1 = prof[k0], prof[k1]
+                    w = 0.5 if p1 == p0 else float(np.clip((half - p0) / (p1 - p0), 0, 1))
+                    return float(cen[k0] + w * (cen[k1] - cen[k0]))
+
+                if k_ins.size and k_ins[0] > 1:
+                    ri = cross(k_ins[0] - 1, k_ins[0], half_in)
+                if k_outs.size and k_outs[-1] + 1 < prof.size:
+                    ro = cross(k_outs[-1] + 1, k_outs[-1], half_out)
                 found = {"centre": (float(cy), float(cx)), "r_inner": float(ri), "r_outer": float(ro),
                          "wall_level": float(wall_level), "outside_level": float(dark)}
     if found is None and mode == "cylinder":
