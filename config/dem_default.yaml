@@ -1,0 +1,43 @@
+# Defaults of `lbdem pack` (lbdem.dem.scenes.DEFAULTS; a test keeps the two equal).
+# A --config FILE overrides any key; SI units throughout.
+seed: 0
+gravity: 9.81                # m/s^2, along -z
+dt: null                     # s; null = the engine's stable default (fraction of the contact duration)
+material:
+  law: hertz                 # hertz | linear
+  youngs_modulus: null       # Pa; null = engine default (settled-bed overlap < 0.5 % of d)
+  poisson: 0.25
+  stiffness: null            # N/m, linear law; null = engine default
+  restitution: 0.5
+  friction: 0.3
+  rolling_friction: 0.0
+container:
+  kind: cylinder             # box | periodic | cylinder
+  diameter: 10.0e-3          # m (cylinder)
+  size: null                 # m: [lx, ly] (box) or [lx, ly, lz] (periodic); null = 6 mean diameters
+  periodic_lateral: false    # box: periodic in x and y
+  height: null               # m; null = bed height estimate + insertion space
+insertion:
+  mode: groups               # groups | rain | as_segmented
+  group_size: 10
+  drop_height: 1.0           # gap between bed top and the insertion layer, in mean diameters
+  rest_speed: 0.1            # next group when every grain of the last is slower, in sqrt(g d)
+  max_interval: 0.5          # s: next group at the latest after this
+  gap: 0.1                   # extra spacing of insertion sites, fraction of a bounding diameter
+  jitter: 0.25               # random site offset, fraction of a bounding radius
+  separate_tol: 0.005        # as_segmented: separate overlaps until below this x d
+stop:
+  ke_rel: 1.0e-5             # at rest: mean KE per grain < ke_rel * m g d ...
+  speed_rel: 0.01            # ... and max speed < speed_rel * sqrt(g d)
+  t_max: 10.0                # s, time limit (reported as stop reason "time limit")
+  check_interval: 2.0e-3     # s between insertion / stop checks
+  min_time: 0.0              # s, never stop before
+output:
+  interval: 0.05             # s between trajectory frames in packing.h5 (0 = final state only)
+plug:
+  superficial_velocity: null # m/s upward; null = u_over_umf * u_mf (Wen & Yu)
+  u_over_umf: 0.5
+  fluid_density: 1000.0      # kg/m^3
+  viscosity: 1.0e-3          # Pa s
+  closure: di_felice         # di_felice | richardson_zaki (see lbdem/dem/drag.py)
+  voidage_cell: 4.0          # local-voidage node spacing, in mean diameters

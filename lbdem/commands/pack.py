@@ -1,0 +1,118 @@
+"""``lbdem pack``: settle grains with the DEM and write ``packing.h5``."""
+
+from __future__ import annotations
+
+HELP = "pack grains (library.h5 or YAML particle spec) with the DEM; writes packing.h5"
+DESCRIPTION = (
+    "Settle grains from SOURCE (a grain library from `lbdem grains` or a YAML particle spec, "
+    "see config/particles/) into a container with the DEM, in vacuum or against an upward "
+    "Stokes plug flow, and write packing.h5 (per grain: shape id, centroid (x, y, z) m, "
+    "quaternion (w, x, y, z) body->lab, velocity m/s, angular velocity rad/s, at the final time "
+    "and every --output-interval s). Settings come from config/dem_default.yaml's defaults, "
+    "then --config FILE, then the options below."
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("source", metavar="SOURCE", help="library.h5 or particle spec *.yaml")
+    parser.add_argument("--scene", choices=["vacuum", "plug", "fluid"], default="vacuum",
+                        help="packing process (fluid: LBM coupling, not yet available)")
+    parser.add_argument("--out", required=True, metavar="FILE", help="output packing.h5")
+    parser.add_argument("--config", metavar="FILE", default=None,
+                        help="YAML settings over the defaults (keys as in config/dem_default.yaml, SI units)")
+    parser.add_argument("--seed", type=int, default=None, help="random seed (positions, orientations, order)")
+    parser.add_argument("--density", type=float, default=None, metavar="KG_M3",
+                        help="grain density in kg/m^3 (overrides the source's)")
+    parser.add_argument("--count", type=int, default=None,
+                        help="library source: number of grains, drawn cyclically from the library")
+    parser.add_argument("--container", choices=["box", "periodic", "cylinder"], default=None,
+                        help="container kind")
+    parser.add_argument("--diameter", type=float, default=None, metavar="M",
+                        help="cylinder inner diameter in m")
+    parser.add_argument("--size", type=float, nargs="+", default=None, metavar="M",
+                        help="box lateral sides lx ly in m (periodic box: lx ly lz)")
+    parser.add_argument("--periodic-lateral", action="store_true", default=None,
+                        help="box: periodic in x and y")
+    parser.add_argument("--insertion", choices=["groups", "rain", "as_segmented"], default=None,
+                        help="insertion mode (groups of --group-size, all at once, or as segmented)")
+    parser.add_argument("--group-size", type=int, default=None, help="grains per inserted group")
+    parser.add_argument("--friction", type=float, default=None, help="Coulomb friction coefficient (1)")
+    parser.add_argument("--restitution", type=float, default=None, help="normal restitution coefficient (1)")
+    parser.add_argument("--t-max", type=float, default=None, metavar="S", help="time limit of the settling in s")
+    parser.add_argument("--dt", type=float, default=None, metavar="S", help="DEM time step in s (default: stable)")
+    parser.add_argument("--output-interval", type=float, default=None, metavar="S",
+                        help="trajectory frame interval in s (0: final state only)")
+    parser.add_argument("--superficial-velocity", type=float, default=None, metavar="M_S",
+                        help="plug: upward superficial fluid velocity in m/s (default 0.5 u_mf)")
+    parser.add_argument("--fluid-density", type=float, default=None, metavar="KG_M3",
+                        help="plug: fluid density in kg/m^3")
+    parser.add_argument("--viscosity", type=float, default=None, metavar="PA_S",
+                        help="plug: dynamic viscosity in Pa s")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def config_from_args(args):
+    """Settings dict from --config and the options (None = not given)."""
+    import yaml
+
+    from ..errors import InputError
+
+    cfg = {}
+    if args.config:
+        try:
+            with open(args.config) as f:
+                cfg = yaml.safe_load(f) or {}
+        except FileNotFoundError:
+            raise InputError(f"{args.config}: config file not found") from None
+        except yaml.YAMLError as exc:
+            raise InputError(f"{args.config}: not valid YAML ({' '.join(str(exc).split())})") from None
+        if not isinstance(cfg, dict):
+            raise InputError(f"{args.config}: the config must be a mapping of settings")
+        cfg = cfg.get("dem", cfg)  # allow a workflow config with a dem: section
+
+    def put(section, key, value):
+        if value is not None:
+            if section:
+                cfg.setdefault(section, {})[key] = value
+            else:
+                cfg[key] = value
+
+    put("container", "kind", args.container)
+    put("container", "diameter", args.diameter)
+    put("container", "size", args.size)
+    put("container", "periodic_lateral", args.periodic_lateral)
+    put("insertion", "mode", args.insertion)
+    put("insertion", "group_size", args.group_size)
+    put("material", "friction", args.friction)
+    put("material", "restitution", args.restitution)
+    put("stop", "t_max", args.t_max)
+    put(None, "dt", args.dt)
+    put("output", "interval", args.output_interval)
+    put("plug", "superficial_velocity", args.superficial_velocity)
+    put("plug", "fluid_density", args.fluid_density)
+    put("plug", "viscosity", args.viscosity)
+    return cfg
+
+
+def run(args):
+    import sys
+    import warnings
+
+    from ..pack import pack, read_source, write_packing
+
+    cfg = config_from_args(args)
+    source = read_source(args.source, density=args.density, count=args.count)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        packing = pack(source, args.scene, cfg, seed=args.seed, progress=not args.quiet)
+    for w in caught:
+        print(f"lbdem pack: warning: {w.message}", file=sys.stderr)
+    write_packing(args.out, packing)
+    s = packing.settings
+    msg = (f"{packing.n_particles} grains, {s['stop_reason']} at t = {packing.time:.4g} s, "
+           f"{s['steps']} steps of {s['dt']:.3g} s, {s['wall_time_run_s']:.1f} s wall, "
+           f"max overlap {100 * s['final_max_overlap_over_d']:.3f} % of d")
+    if "u_mf" in s:
+        msg += f", U = {s['superficial_velocity']:.4g} m/s = {s['u_over_umf']:.2f} u_mf"
+    print(f"lbdem pack: {msg} -> {args.out}")
+    return 0

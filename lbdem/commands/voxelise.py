@@ -1,0 +1,46 @@
+"""``lbdem voxelise``: packing.h5 -> bed.nc (pore image) and its porosity profile."""
+
+from __future__ import annotations
+
+HELP = "voxelise a packing.h5 into a pore image bed.nc and report its porosity profile"
+DESCRIPTION = (
+    "Turn a DEM packing into a boolean pore image [z, y, x] (True = pore inside the container; "
+    "voxel solid when its centre lies inside a grain) and write bed.nc with the voxel size and "
+    "origin. Prints the mean and central-region porosity and, for a cylinder, the radial "
+    "profile's first minimum, from lbdem.analysis.porosity_profiles."
+)
+
+
+def add_arguments(parser):
+    parser.add_argument("packing", metavar="PACKING", help="packing.h5 from `lbdem pack`")
+    parser.add_argument("--voxel-size", type=float, required=True, metavar="M", help="cubic voxel size in m")
+    parser.add_argument("--out", required=True, metavar="FILE", help="output bed.nc")
+    parser.add_argument("--z-top", type=float, default=None, metavar="M",
+                        help="top of the image in m (default: highest grain top + 1 voxel)")
+    parser.add_argument("--profile", default=None, metavar="FILE",
+                        help="also write the porosity profiles (NetCDF) here")
+    parser.add_argument("--grain-diameter", type=float, default=None, metavar="M",
+                        help="grain diameter in m for the profile's margins (default: mean of the packing)")
+
+
+def run(args):
+    from ..io import write_netcdf
+    from ..pack import bed_profiles, read_packing, voxelise, write_bed
+
+    packing = read_packing(args.packing)
+    ds = voxelise(packing, args.voxel_size, z_top=args.z_top)
+    write_bed(ds, args.out)
+    prof = bed_profiles(ds, packing, grain_diameter=args.grain_diameter)
+    if args.profile:
+        write_netcdf(prof, args.profile)
+    a = prof.attrs
+    nz, ny, nx = ds["pore"].shape
+    msg = (f"{nz}x{ny}x{nx} voxels of {args.voxel_size:g} m, porosity {ds.attrs['porosity']:.4f}, "
+           f"mean (bed) {a['mean_porosity']:.4f}, central {a['central_porosity']:.4f}, "
+           f"bed height {a['bed_height']:.4g} m")
+    if "porosity_r" in prof:
+        from ..analysis import radial_first_minimum
+
+        msg += f", radial first minimum {radial_first_minimum(prof):.2f} d from the wall"
+    print(f"lbdem voxelise: {msg} -> {args.out}")
+    return 0
