@@ -644,8 +644,7 @@ def _open_tiff(path, mmap=True):
             raise InputError(f"{src}: TIFF contains no image")
         s = tif.series[0]
         shape3 = _squeeze_to_3d(s.shape, src, "TIFF image")
-        vs, vsrc = _tiff_voxel_size(tif, tif.pages[0], len([n for n in s.shape if n != 1]) + 1
-                                    if len(s.shape) >= 3 else 2)
+        vs, vsrc = _tiff_voxel_size(tif, tif.pages[0], 3 if shape3[0] > 1 else 2)
         md = _tiff_info_metadata(tif)
         is_bool = bool(tif.is_shaped and tif.shaped_metadata
                        and tif.shaped_metadata[0].get("dtype") == "bool")

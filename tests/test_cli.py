@@ -23,7 +23,7 @@ UNIT = re.compile(
     r"(?<![A-Za-z'’])(m|mm|um|µm|nm|s|ms|kg|g|Pa|N|K|Hz|J|W|rad|deg|degrees?|m\^[23]|m/s|m/s\^2|"
     r"kg/m\^3|Pa s|m\^2/s|1/s|voxels?|lu|lattice units?|steps?|dimensionless|counts?|number|"
     r"fraction|ratio|percent|%|seed|threads?|cores?|bytes?|MiB|GiB|grains?|particles?|"
-    r"samples?|iterations?|frames?|per)(?![A-Za-z])")
+    r"samples?|iterations?|frames?|per)(?![A-Za-z])|\(1\)")  # "(1)": SI notation for dimensionless
 
 STACK_OPTIONS = {"--voxel-size", "--shape", "--dtype", "--byte-order", "--dataset"}
 
@@ -75,7 +75,9 @@ def test_stack_reading_commands_share_options():
     _, subs = _subparsers()
     for name, sub in subs.items():
         opts = {o for a in sub._actions for o in a.option_strings}
-        if opts & STACK_OPTIONS:  # a command that reads a stack takes all of them
+        # --voxel-size alone may be an output setting (lbdem voxelise); the RAW/dataset
+        # options mean the command reads a stack, and then it must take all of them
+        if opts & (STACK_OPTIONS - {"--voxel-size"}):
             assert STACK_OPTIONS <= opts, f"lbdem {name} lacks {sorted(STACK_OPTIONS - opts)}"
     assert STACK_OPTIONS <= {o for a in subs["info"]._actions for o in a.option_strings}
 

@@ -47,8 +47,8 @@ def summarise(path, args):
     info = {"source": op.source, "format": op.format, "shape": [int(n) for n in data.shape],
             "dtype": str(np.dtype(data.dtype).newbyteorder("=") if np.dtype(data.dtype).itemsize > 1
                          else np.dtype(data.dtype)),
-            "byte_order": {"<": "little", ">": "big", "=": "native", "|": "n/a"}[
-                np.dtype(data.dtype).byteorder]}
+            "byte_order": ("native" if np.dtype(data.dtype).isnative
+                           else {"<": "little", ">": "big"}[np.dtype(data.dtype).byteorder])}
     if op.files:
         info["n_files"] = len(op.files)
     try:
@@ -69,7 +69,8 @@ def _print_text(info):
         lines.append(("slices", f"{info['n_files']} files"))
     z, y, x = info["shape"]
     lines.append(("shape", f"{z} x {y} x {x} voxels (z, y, x)  = {z * y * x:,} voxels"))
-    bo = "" if info["byte_order"] in ("native", "n/a") else f", {info['byte_order']}-endian"
+    bo = "" if info["byte_order"] == "native" else \
+        f", {info['byte_order']}-endian (converted to native order when read)"
     lines.append(("dtype", info["dtype"] + bo))
     vs = info["voxel_size"]
     if vs is None:
