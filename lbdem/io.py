@@ -197,6 +197,15 @@ def as_dataarray(array, voxel_size, *, name=None, origin=(0.0, 0.0, 0.0), attrs=
     return xr.DataArray(arr, dims=DIMS, coords=coords, name=name, attrs=a)
 
 
+def _get_umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _get_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it to ``path`` on success.
@@ -221,6 +230,13 @@ def atomic_path(path):
     os.close(fd)
     try:
         yield Path(tmp)
+        # mkstemp creates 0600; give the result the permissions of a normal new file
+        # (or of the file it replaces)
+        try:
+            mode = os.stat(path).st_mode & 0o7777
+        except FileNotFoundError:
+            mode = 0o666 & ~_UMASK
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -290,7 +290,15 @@ def test_info_cli_text_and_json(tmp_path, capsys):
     assert main(["info", str(p)]) == 0
     out = capsys.readouterr().out
     assert "truth.nc:labels" in out and "truth.nc:pore" in out
-    assert "porosity:    0.7143" in out and "porosity:    0.6250" in out
+    # the pore mask's porosity is over the sample given by 'labels' (-2 excluded): the same
+    assert out.count("porosity:    0.7143  (120 pore / 168 sample voxels") == 2
+    assert "sample = 'labels' (labels >= 0)" in out
+    assert "dtype:       bool" in out
+    # a pore mask on its own: sample = all voxels
+    p2 = io.write_netcdf(io.as_dataarray(lab == 0, VS, name="pore"), tmp_path / "bed.nc")
+    assert main(["info", str(p2)]) == 0
+    assert "porosity:    0.6250  (120 pore / 192 sample voxels; sample = all voxels)" in \
+        capsys.readouterr().out
     assert "dz 3e-06, dy 2e-06, dx 1.5e-06 m" in out
 
 

@@ -60,7 +60,37 @@ def summarise(path, args):
         info["voxel_size"] = None
         info["voxel_size_source"] = str(exc).split(": ", 1)[-1]
     info.update(io.stack_statistics(data, kind=args.kind, source=op.source))
+    if info["kind"] == "pore-mask" and op.format in ("hdf5", "netcdf"):
+        _sample_from_sibling(path, op, data, info)
     return info
+
+
+def _sample_from_sibling(path, op, pore, info):
+    """Porosity of a pore mask over the sample given by a 'sample' or 'labels' dataset
+    beside it in the same file (truth.nc, seg.h5, bed.nc), if there is one."""
+    import numpy as np
+
+    from .. import io
+
+    group = op.dataset.rsplit("/", 1)[0] + "/" if "/" in op.dataset else ""
+    names = io.list_datasets(path)
+    for cand, rule in (("sample", "True"), ("labels", "labels >= 0")):
+        name = group + cand
+        if name not in names or name == op.dataset:
+            continue
+        other = io._open_any(path, dataset=name)
+        if tuple(other.data.shape) != tuple(pore.shape):
+            continue
+        n_sample = n_pore = 0
+        it = io.iter_slabs(pore)
+        for (_, p), (_, s) in zip(it, io.iter_slabs(other.data)):
+            s = s.astype(bool) if rule == "True" else s >= 0
+            n_sample += int(np.count_nonzero(s))
+            n_pore += int(np.count_nonzero(p & s))
+        if n_sample:
+            info.update(n_pore=n_pore, n_sample=n_sample, porosity=n_pore / n_sample,
+                        sample_from=f"'{name}' ({rule})")
+        return
 
 
 def _print_text(info):
@@ -94,6 +124,9 @@ def _print_text(info):
         excl = ""
         if kind == "labels" and (info["n_wall"] or info["n_outside"]):
             excl = f"; {info['n_wall']:,} wall and {info['n_outside']:,} outside voxels excluded"
+        if kind == "pore-mask":
+            excl = f"; sample = {info['sample_from']}" if "sample_from" in info else \
+                "; sample = all voxels"
         lines.append(("porosity", f"{info['porosity']:.4f}  ({info['n_pore']:,} pore / "
                                   f"{info['n_sample']:,} sample voxels{excl})"))
     if "n_labels" in info:
