@@ -1105,7 +1105,7 @@ def _open_any(path, *, shape=None, dtype=None, byte_order="little", dataset=None
         if shape is not None and tuple(int(n) for n in shape) != tuple(op.data.shape):
             raise InputError(f"{src}: --shape {tuple(shape)} given, but the image has shape "
                              f"{tuple(op.data.shape)} (--shape is for RAW files)")
-        if dtype is not None and np.dtype(dtype).newbyteorder("=") != \
+        if dtype is not None and _raw_dtype(dtype, "little", src).newbyteorder("=") != \
                 np.dtype(op.data.dtype).newbyteorder("="):
             raise InputError(f"{src}: --dtype {dtype} given, but the image is {op.data.dtype} "
                              "(--dtype is for RAW files)")

@@ -372,6 +372,8 @@ def test_read_stack_errors_direct(tmp_path, img):
         io.read_stack(tmp_path / "r.raw", shape=img.shape, dtype="uint8", voxel_size=1e-6)
     with pytest.raises(InputError, match="'complex' is not|unsupported element type"):
         io.read_stack(tmp_path / "r.raw", shape=(5, 6, 1), dtype="complex128", voxel_size=1e-6)
+    with pytest.raises(InputError, match="--dtype 'uint9' is not a numpy element type"):
+        io.read_stack(tmp_path / "r.raw", shape=img.shape, dtype="uint9", voxel_size=1e-6)
     # a NaN check can be skipped by callers that handle it themselves
     f = np.full((2, 2, 2), np.nan, np.float32)
     np.save(tmp_path / "f.npy", f)
@@ -410,6 +412,10 @@ def test_atomic_write_failure_keeps_previous_file(tmp_path, img):
         with io.atomic_path(tmp_path / "new.nc"):
             raise Boom
     assert not (tmp_path / "new.nc").exists() and _leftovers(tmp_path) == []
+    # a successful write has the permissions of a normal new file (mkstemp's are 0600)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (p.stat().st_mode & 0o777) == (0o666 & ~umask)
 
 
 def test_atomic_write_interrupted_netcdf(tmp_path, img, monkeypatch):
