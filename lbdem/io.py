@@ -696,39 +696,81 @@ def _list_slices(spec):
     return sorted(files, key=_natural_key)
 
 
-def _open_slices(spec):
+class SliceStack:
+    """A stack of 2-D TIFF slices read on demand: ``stack[z0:z1]`` reads only those files.
+
+    Built by :func:`read_stack` (which then loads it whole) and by ``lbdem info``
+    (which scans it slab by slab, so a folder of 2000 slices needs no 2000-slice copy).
+    Every slice's header is checked on construction: same 2-D shape, same dtype.
+    """
+
+    def __init__(self, files):
+        import tifffile
+
+        self.files = [Path(f) for f in files]
+        shape = dtype = None
+        for f in self.files:
+            try:
+                with tifffile.TiffFile(f) as tif:
+                    s = tif.series[0]
+                    sh, dt = tuple(n for n in s.shape if n != 1), np.dtype(s.dtype)
+            except Exception as exc:  # noqa: BLE001 - any unreadable file
+                raise InputError(f"{f}: not a readable TIFF slice ({exc})") from None
+            if shape is None:
+                if len(sh) != 2:
+                    raise InputError(f"{f}: slice has shape {tuple(s.shape)}; each slice must be "
+                                     "a 2-D image (grey levels, no colour channels)")
+                shape, dtype = sh, dt
+                continue
+            if sh != shape:
+                raise InputError(f"{f}: slice shape {sh} differs from {shape} of the first "
+                                 f"slice {self.files[0].name}; all slices must have the same shape")
+            if dt != dtype:
+                raise InputError(f"{f}: slice dtype {dt} differs from {dtype} of the first "
+                                 f"slice {self.files[0].name}; all slices must have the same dtype")
+        self.shape = (len(self.files),) + shape
+        self.dtype = dtype
+        self.ndim = 3
+
+    def _read(self, f):
+        import tifffile
+
+        try:
+            return tifffile.imread(f).reshape(self.shape[1:])
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(f"{f}: not a readable TIFF slice ({exc})") from None
+
+    def __len__(self):
+        return self.shape[0]
+
+    def __getitem__(self, key):
+        if not isinstance(key, tuple):
+            key = (key,)
+        zkey, rest = key[0], key[1:]
+        if isinstance(zkey, (int, np.integer)):
+            return self._read(self.files[zkey])[rest] if rest else self._read(self.files[zkey])
+        idx = range(self.shape[0])[zkey]
+        out = np.empty((len(idx),) + self.shape[1:], self.dtype)
+        for k, i in enumerate(idx):
+            out[k] = self._read(self.files[i])
+        return out[(slice(None),) + rest] if rest else out
+
+    def __array__(self, dtype=None, copy=None):
+        a = self[:]
+        return a if dtype is None else a.astype(dtype)
+
+
+def _open_slices(spec, lazy=False):
     import tifffile
 
     files = _list_slices(spec)
+    stack = SliceStack(files)
     first = files[0]
-    try:
-        with tifffile.TiffFile(first) as tif:
-            s = tif.series[0]
-            a0 = s.asarray()
-            vs, vsrc = _tiff_voxel_size(tif, tif.pages[0], 2)
-    except InputError:
-        raise
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(f"{first}: not a readable TIFF slice ({exc})") from None
-    a0 = np.squeeze(a0)
-    if a0.ndim != 2:
-        raise InputError(f"{first}: slice has shape {np.shape(a0)}; each slice must be a 2-D image")
-    out = np.empty((len(files),) + a0.shape, dtype=a0.dtype)
-    out[0] = a0
-    for i, f in enumerate(files[1:], start=1):
-        try:
-            a = np.squeeze(tifffile.imread(f))
-        except Exception as exc:  # noqa: BLE001
-            raise InputError(f"{f}: not a readable TIFF slice ({exc})") from None
-        if a.shape != a0.shape:
-            raise InputError(f"{f}: slice shape {a.shape} differs from {a0.shape} of the first "
-                             f"slice {first.name}; all slices must have the same shape")
-        if a.dtype != a0.dtype:
-            raise InputError(f"{f}: slice dtype {a.dtype} differs from {a0.dtype} of the first "
-                             f"slice {first.name}; all slices must have the same dtype")
-        out[i] = a
+    with tifffile.TiffFile(first) as tif:
+        vs, vsrc = _tiff_voxel_size(tif, tif.pages[0], 2)
     name = re.sub(r"[_\-. ]*\d+$", "", first.stem) or first.stem
-    return _Opened(out, voxel_size=vs, vs_source=vsrc, name=name, files=[str(f) for f in files],
+    return _Opened(stack if lazy else stack[:], voxel_size=vs, vs_source=vsrc, name=name,
+                   files=[str(f) for f in files],
                    attrs={"n_slices": len(files), "first_slice": str(first),
                           "last_slice": str(files[-1])})
 
@@ -1080,12 +1122,12 @@ def _check_finite(arr, src):
 
 
 def _open_any(path, *, shape=None, dtype=None, byte_order="little", dataset=None,
-              default_dataset=None, mmap=True):
+              default_dataset=None, mmap=True, lazy=False):
     fmt = stack_format(path, shape)
     if fmt == "tiff":
         op = _open_tiff(path, mmap=mmap)
     elif fmt == "slices":
-        op = _open_slices(path)
+        op = _open_slices(path, lazy=lazy)
     elif fmt == "raw":
         op = _open_raw(path, shape, dtype, byte_order)
     elif fmt == "mhd":

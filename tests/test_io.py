@@ -100,6 +100,11 @@ def test_slices_natural_sort_folder_and_glob(tmp_path, img):
         assert da.attrs["format"] == "slices"
     assert io._natural_key("slice_2.tif") < io._natural_key("slice_10.tif")
     assert io.read_stack(d, voxel_size=VS).attrs["voxel_size"] == VS
+    # lazily, as lbdem info scans it: a slab reads only its own files
+    st = io._open_slices(d, lazy=True).data
+    assert isinstance(st, io.SliceStack) and st.shape == (6, 4, 5)
+    np.testing.assert_array_equal(st[2:5][:, 1, 1], [2, 3, 10])
+    np.testing.assert_array_equal(np.asarray(st)[:, 0, 0], sorted(order))
 
 
 @pytest.mark.parametrize("order", ["little", "big"])

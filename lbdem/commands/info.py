@@ -39,7 +39,7 @@ def summarise(path, args):
 
     vs_user = voxel_size_from_args(args)
     op = io._open_any(path, shape=args.shape, dtype=args.dtype, byte_order=args.byte_order,
-                      dataset=args.dataset)
+                      dataset=args.dataset, lazy=True)
     data = op.data
     if op.is_bool and np.dtype(data.dtype).kind in "iu":
         data = data.view(bool) if isinstance(data, np.ndarray) and data.dtype.itemsize == 1 \
