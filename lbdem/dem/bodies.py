@@ -1,0 +1,587 @@
+"""Rigid-body shapes, their mass properties, and the contact material.
+
+Frames
+------
+Every shape is described in its **body frame**: origin at the centroid, axes along
+the principal axes of inertia in ascending moment order (right-handed).  A body's
+orientation is the unit quaternion ``q = (w, x, y, z)`` that rotates body vectors
+into the lab frame: ``v_lab = R(q) v_body``.
+
+Shapes
+------
+SphereShape(radius)                analytic
+CylinderShape(radius, length)      analytic signed distance, axis = body z, plus
+                                   surface nodes (rims, faces, side) for contacts
+                                   against walls, cylinders and level sets
+LevelSetShape(sdf, spacing, origin, nodes, volume, moments)
+                                   signed distance on a grid in the body frame,
+                                   trilinear interpolation, surface nodes
+
+Mass properties are stored **per unit density** (volume in m^3, principal moments
+in m^5); the material's density turns them into kg and kg m^2.
+
+:func:`pack_shapes` flattens a list of shapes into the plain arrays that the numba
+kernels of :mod:`lbdem.dem.contact` read.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError, ParameterError
+
+SPHERE, CYLINDER, LEVELSET = 0, 1, 2
+
+
+def _positive(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a positive number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ParameterError(f"{name} must be positive and finite, got {value!r}")
+    return v
+
+
+# --------------------------------------------------------------------------- material
+@dataclass
+class Material:
+    """Grain material and contact law (SI units).
+
+    Parameters
+    ----------
+    density : float
+        Solid density, kg/m^3.
+    law : {"hertz", "linear"}
+        Normal contact law. ``"linear"``: spring-dashpot ``F = k_n delta - c_n v_n``;
+        ``"hertz"``: Hertz-Mindlin ``F = 4/3 E* sqrt(R* delta) delta - c_n v_n`` with a
+        Mindlin tangential stiffness ``k_t = 8 G* sqrt(R* delta)``.
+    youngs_modulus : float, optional
+        Young's modulus E, Pa (Hertz). None: chosen by the simulation so that the
+        largest overlap in a settled bed stays below 0.5 % of the grain size (see
+        :func:`default_normal_load`); far softer than real glass or quartz, which only
+        changes the (already negligible) contact duration.
+    poisson : float
+        Poisson's ratio (Hertz-Mindlin shear modulus, Rayleigh time).
+    stiffness : float, optional
+        Linear normal stiffness k_n, N/m. None: chosen like ``youngs_modulus``.
+    restitution : float
+        Normal coefficient of restitution e in (0, 1]. The dashpot is calibrated
+        (:func:`lbdem.dem.contact.damping_for_restitution`) so that an isolated
+        normal impact rebounds with exactly e, with the contact force clamped at zero
+        (no attraction).
+    friction : float
+        Coulomb friction coefficient mu between grains (``|F_t| <= mu F_n``).
+    rolling_friction : float
+        Rolling-resistance coefficient mu_r (elastic-plastic spring model, torque
+        limited to ``mu_r R* F_n``); 0 disables it.
+    wall_friction : float, optional
+        Friction against container walls; None: same as ``friction``.
+    tangential_ratio : float
+        Linear law only: ``k_t / k_n`` (default 2/7, tangential and normal
+        oscillation periods equal for a sphere).
+    """
+
+    density: float
+    law: str = "hertz"
+    youngs_modulus: float | None = None
+    poisson: float = 0.25
+    stiffness: float | None = None
+    restitution: float = 0.5
+    friction: float = 0.3
+    rolling_friction: float = 0.0
+    wall_friction: float | None = None
+    tangential_ratio: float = 2.0 / 7.0
+
+    def __init__(self, density, *, law="hertz", youngs_modulus=None, poisson=0.25,
+                 stiffness=None, restitution=0.5, friction=0.3, rolling_friction=0.0,
+                 wall_friction=None, tangential_ratio=2.0 / 7.0):
+        self.density = _positive("density (kg/m^3)", density)
+        if law not in ("hertz", "linear"):
+            raise ParameterError(f"law must be 'hertz' or 'linear', got {law!r}")
+        self.law = law
+        self.youngs_modulus = None if youngs_modulus is None else _positive("youngs_modulus (Pa)", youngs_modulus)
+        p = float(poisson)
+        if not -1.0 < p < 0.5:
+            raise ParameterError(f"poisson must be in (-1, 0.5), got {poisson}")
+        self.poisson = p
+        self.stiffness = None if stiffness is None else _positive("stiffness (N/m)", stiffness)
+        e = float(restitution)
+        if not 0.0 < e <= 1.0:
+            raise ParameterError(f"restitution must be in (0, 1], got {restitution}")
+        self.restitution = e
+        for name, v in (("friction", friction), ("rolling_friction", rolling_friction)):
+            if not (float(v) >= 0 and math.isfinite(float(v))):
+                raise ParameterError(f"{name} must be >= 0, got {v}")
+        self.friction = float(friction)
+        self.rolling_friction = float(rolling_friction)
+        if wall_friction is not None and not float(wall_friction) >= 0:
+            raise ParameterError(f"wall_friction must be >= 0, got {wall_friction}")
+        self.wall_friction = None if wall_friction is None else float(wall_friction)
+        self.tangential_ratio = _positive("tangential_ratio", tangential_ratio)
+
+    @property
+    def shear_modulus(self):
+        """Shear modulus G = E / (2 (1 + nu)), Pa (None while E is unset)."""
+        if self.youngs_modulus is None:
+            return None
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson))
+
+    def effective_moduli(self, youngs_modulus=None):
+        """Return ``(E*, G*)`` of two bodies of this material (walls too), Pa.
+
+        ``1/E* = 2 (1 - nu^2) / E`` and ``1/G* = 2 (2 - nu) / G``.
+        """
+        E = self.youngs_modulus if youngs_modulus is None else youngs_modulus
+        G = E / (2.0 * (1.0 + self.poisson))
+        return E / (2.0 * (1.0 - self.poisson**2)), G / (2.0 * (2.0 - self.poisson))
+
+
+def default_normal_load(density, size, bed_height, gravity):
+    """Largest contact force expected in a settled bed, N.
+
+    The vertical stress at the bottom of a bed of height H and solid fraction 0.6 is
+    ``sigma = 0.6 rho g H``; a grain of size d carries it over ``d^2`` and force
+    chains concentrate it by about 3 (the largest contact forces of a static pack
+    are ~3 times the mean), so ``F_max = 1.8 rho g H d^2``.  Wall friction (Janssen)
+    only lowers the load, so this is conservative.
+
+    Parameters
+    ----------
+    density : float, kg/m^3
+    size : float, m
+        Grain size d (volume-equivalent diameter).
+    bed_height : float, m
+    gravity : float, m/s^2 (magnitude)
+    """
+    g = max(abs(gravity), 1e-12)
+    return 1.8 * density * g * max(bed_height, size) * size * size
+
+
+#: target largest overlap of the default stiffness, as a fraction of the grain size
+#: (0.4 %, i.e. a 20 % margin below the 0.5 % requirement).
+DEFAULT_OVERLAP_FRACTION = 0.004
+
+
+def default_linear_stiffness(density, size, bed_height, gravity):
+    """Linear k_n (N/m) that keeps the settled-bed overlap at 0.4 % of ``size``.
+
+    ``k_n = F_max / (0.004 d)`` with ``F_max`` from :func:`default_normal_load`.
+    """
+    return default_normal_load(density, size, bed_height, gravity) / (DEFAULT_OVERLAP_FRACTION * size)
+
+
+def default_youngs_modulus(density, size, bed_height, gravity, poisson):
+    """Young's modulus (Pa) giving a Hertz overlap of 0.4 % of ``size`` under ``F_max``.
+
+    Two equal spheres, ``R* = d/4``: ``F = 4/3 E* sqrt(R*) delta^1.5`` solved for E*
+    at ``delta = 0.004 d``, then ``E = 2 (1 - nu^2) E*``.
+    """
+    F = default_normal_load(density, size, bed_height, gravity)
+    delta = DEFAULT_OVERLAP_FRACTION * size
+    Es = 3.0 * F / (4.0 * math.sqrt(size / 4.0) * delta**1.5)
+    return 2.0 * (1.0 - poisson**2) * Es
+
+
+# --------------------------------------------------------------------------- shapes
+class _Shape:
+    kind = -1
+    #: characteristic size d (volume-equivalent diameter), m
+    size: float
+    #: radius used in the Hertz law and in rolling resistance, m
+    contact_radius: float
+    #: bounding radius about the centroid, m
+    bound: float
+    volume: float
+    moments: np.ndarray
+    nodes: np.ndarray
+
+    @property
+    def equivalent_radius(self):
+        """Volume-equivalent sphere radius, m."""
+        return (3.0 * self.volume / (4.0 * math.pi)) ** (1.0 / 3.0)
+
+    def rotational_mass(self):
+        """``min_k I_k / l_k^2`` per unit density (m^3): the smallest effective mass a
+        contact force sees through rotation, l_k = largest lever about axis k."""
+        if self.nodes.shape[0] == 0:
+            return self.volume
+        out = np.inf
+        for k in range(3):
+            other = [a for a in range(3) if a != k]
+            lever2 = np.max(np.sum(self.nodes[:, other] ** 2, axis=1))
+            if lever2 > 0:
+                out = min(out, self.moments[k] / lever2)
+        return float(min(out, self.volume))
+
+
+class SphereShape(_Shape):
+    """A sphere (analytic contacts).
+
+    Parameters
+    ----------
+    radius : float, m
+
+    Examples
+    --------
+    >>> s = SphereShape(0.5e-3)
+    >>> round(s.volume * 1e9, 4)
+    0.5236
+    """
+
+    kind = SPHERE
+
+    def __init__(self, radius):
+        self.radius = _positive("SphereShape radius (m)", radius)
+        r = self.radius
+        self.size = 2 * r
+        self.contact_radius = r
+        self.bound = r
+        self.volume = 4.0 / 3.0 * math.pi * r**3
+        self.moments = np.full(3, 0.4 * self.volume * r * r)
+        self.nodes = np.zeros((0, 3))
+
+    def __repr__(self):
+        return f"SphereShape(radius={self.radius:g})"
+
+
+def cylinder_nodes(radius, length, spacing=None):
+    """Surface nodes of a cylinder (axis z, centred), body frame, m.
+
+    Rings on both rims and along the side at ``spacing`` (default
+    ``2 pi r / 36``: 36 nodes per rim), and concentric rings on both flat faces.
+    """
+    r, hl = radius, 0.5 * length
+    h = spacing if spacing is not None else 2 * math.pi * r / 36
+    n_rim = max(8, int(round(2 * math.pi * r / h)))
+    pts = []
+    # side rings (including both rims)
+    nz = max(1, int(math.ceil(length / h)))
+    for z in np.linspace(-hl, hl, nz + 1):
+        a = np.linspace(0, 2 * math.pi, n_rim, endpoint=False) + (0.5 * (len(pts) % 2)) * 2 * math.pi / n_rim
+        pts.append(np.column_stack([r * np.cos(a), r * np.sin(a), np.full(n_rim, z)]))
+    # faces: concentric rings, centre point
+    n_rad = int(round(r / h))
+    for z in (-hl, hl):
+        pts.append(np.array([[0.0, 0.0, z]]))
+        for k in range(1, n_rad):
+            rk = r * k / n_rad
+            m = max(6, int(round(2 * math.pi * rk / h)))
+            a = np.linspace(0, 2 * math.pi, m, endpoint=False)
+            pts.append(np.column_stack([rk * np.cos(a), rk * np.sin(a), np.full(m, z)]))
+    return np.ascontiguousarray(np.vstack(pts), dtype=np.float64)
+
+
+class CylinderShape(_Shape):
+    """A solid circular cylinder, axis along body z, centred on its centroid.
+
+    Contacts: cylinder-sphere analytic (exact signed distance of a finite cylinder
+    at the sphere centre); cylinder-wall, cylinder-cylinder and cylinder-level-set
+    through the surface nodes against the other body's signed distance (analytic for
+    walls and cylinders), both ways.
+
+    Parameters
+    ----------
+    radius, length : float, m
+    node_spacing : float, optional
+        Spacing of the surface nodes, m (default: 36 nodes per rim).
+    """
+
+    kind = CYLINDER
+
+    def __init__(self, radius, length, *, node_spacing=None):
+        self.radius = _positive("CylinderShape radius (m)", radius)
+        self.length = _positive("CylinderShape length (m)", length)
+        r, L = self.radius, self.length
+        self.volume = math.pi * r * r * L
+        m = self.volume
+        ixx = m * (3 * r * r + L * L) / 12.0
+        izz = 0.5 * m * r * r
+        self.moments = np.array([ixx, ixx, izz])
+        # keep the convention "ascending moments" where it holds; the axis stays body z
+        self.size = 2 * self.equivalent_radius
+        self.contact_radius = r
+        self.bound = math.sqrt(r * r + 0.25 * L * L)
+        self.nodes = cylinder_nodes(r, L, node_spacing)
+
+    def __repr__(self):
+        return f"CylinderShape(radius={self.radius:g}, length={self.length:g})"
+
+
+def fibonacci_sphere(n):
+    """``n`` nearly uniform unit vectors (Fibonacci lattice), shape (n, 3)."""
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    r = np.sqrt(np.maximum(0.0, 1 - z * z))
+    phi = math.pi * (3 - math.sqrt(5)) * i
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+class LevelSetShape(_Shape):
+    """A grain given by its signed distance on a grid in the body frame.
+
+    Parameters
+    ----------
+    sdf : ndarray, float32, [z, y, x]
+        Signed distance in m, negative inside, on the grain grid in the BODY frame.
+    spacing : (dz, dy, dx), m
+    origin : (x, y, z), m
+        Body-frame position of the centre of voxel ``[0, 0, 0]``.
+    nodes : ndarray (N, 3)
+        Surface points in the body frame, m.
+    volume : float
+        m^3.
+    moments : (3,)
+        Principal moments of inertia per unit density (m^5), ascending, about the
+        body axes x, y, z.
+
+    Notes
+    -----
+    Contacts: the nodes of one grain are tested against the other's signed distance
+    (trilinear interpolation; nodes outside the other's grid are outside it), both
+    ways; see :mod:`lbdem.dem.contact`. The grid should extend at least two voxels
+    beyond the surface.
+    """
+
+    kind = LEVELSET
+
+    def __init__(self, sdf, spacing, origin, nodes, volume, moments, *, contact_radius=None):
+        sdf = np.ascontiguousarray(sdf, dtype=np.float32)
+        if sdf.ndim != 3 or min(sdf.shape) < 2:
+            raise InputError(f"LevelSetShape sdf must be a 3-D [z, y, x] array of at least 2 voxels a side, got shape {sdf.shape}")
+        if not np.all(np.isfinite(sdf)):
+            raise InputError("LevelSetShape sdf contains NaN or Inf values")
+        sp = np.asarray(spacing, dtype=float).ravel()
+        if sp.size == 1:
+            sp = np.repeat(sp, 3)
+        if sp.size != 3 or np.any(sp <= 0):
+            raise InputError(f"LevelSetShape spacing must be (dz, dy, dx) > 0 in m, got {spacing}")
+        self.sdf = sdf
+        self.spacing = tuple(float(v) for v in sp)
+        self.origin = np.asarray(origin, dtype=float).reshape(3)
+        nodes = np.ascontiguousarray(nodes, dtype=np.float64)
+        if nodes.ndim != 2 or nodes.shape[1] != 3 or nodes.shape[0] < 4:
+            raise InputError(f"LevelSetShape nodes must be an (N >= 4, 3) array, got shape {nodes.shape}")
+        self.nodes = nodes
+        self.volume = _positive("LevelSetShape volume (m^3)", volume)
+        mom = np.asarray(moments, dtype=float).reshape(3)
+        if np.any(mom <= 0):
+            raise InputError(f"LevelSetShape moments must be positive (m^5, per unit density), got {mom}")
+        self.moments = mom
+        self.size = 2 * self.equivalent_radius
+        self.contact_radius = self.equivalent_radius if contact_radius is None else float(contact_radius)
+        self.bound = float(np.max(np.linalg.norm(nodes, axis=1)))
+        # the bounding radius must cover the grid region where sdf < 0 (nodes do).
+
+    def __repr__(self):
+        return f"LevelSetShape(size={self.size:g} m, nodes={len(self.nodes)}, grid={self.sdf.shape})"
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def from_function(cls, fn, half_extent, spacing, nodes, volume, moments, pad=3):
+        """Sample a body-frame signed-distance function ``fn(x, y, z)`` (vectorised) on a grid.
+
+        The grid covers ``[-half_extent - pad h, half_extent + pad h]`` per axis.
+        """
+        h = float(spacing)
+        he = np.asarray(half_extent, dtype=float).reshape(3) + pad * h
+        n = np.maximum(2, np.ceil(2 * he / h).astype(int) + 1)
+        org = -0.5 * (n - 1) * h  # (x, y, z)
+        x = org[0] + h * np.arange(n[0])
+        y = org[1] + h * np.arange(n[1])
+        z = org[2] + h * np.arange(n[2])
+        Z, Y, X = np.meshgrid(z, y, x, indexing="ij")
+        sdf = fn(X, Y, Z).astype(np.float32)
+        return cls(sdf, (h, h, h), org, nodes, volume, moments)
+
+    @classmethod
+    def sphere(cls, radius, *, spacing=None, n_nodes=500):
+        """A sphere as a level set (for tests against the analytic sphere)."""
+        r = _positive("radius (m)", radius)
+        h = spacing if spacing is not None else r / 8
+        nodes = r * fibonacci_sphere(n_nodes)
+        V = 4 / 3 * math.pi * r**3
+        return cls.from_function(lambda X, Y, Z: np.sqrt(X * X + Y * Y + Z * Z) - r,
+                                 (r, r, r), h, nodes, V, np.full(3, 0.4 * V * r * r))
+
+    @classmethod
+    def ellipsoid(cls, semi_axes, *, spacing=None, n_nodes=500):
+        """A solid ellipsoid with semi-axes (a, b, c) along body x, y, z (ascending
+        moments need a >= b >= c).  The signed distance is the first-order
+        approximation ``k0 (k0 - 1) / k1`` (k0 = |p/a|, k1 = |p/a^2|), exact on the
+        surface and accurate to a few % of the local distance nearby."""
+        a = np.asarray(semi_axes, dtype=float).reshape(3)
+        if np.any(a <= 0):
+            raise ParameterError(f"semi_axes must be positive (m), got {semi_axes}")
+        h = spacing if spacing is not None else a.min() / 8
+
+        def fn(X, Y, Z):
+            k0 = np.sqrt((X / a[0]) ** 2 + (Y / a[1]) ** 2 + (Z / a[2]) ** 2)
+            k1 = np.sqrt((X / a[0] ** 2) ** 2 + (Y / a[1] ** 2) ** 2 + (Z / a[2] ** 2) ** 2)
+            return k0 * (k0 - 1.0) / np.maximum(k1, 1e-30)
+
+        nodes = fibonacci_sphere(n_nodes) * a
+        V = 4 / 3 * math.pi * a.prod()
+        mom = V / 5 * np.array([a[1] ** 2 + a[2] ** 2, a[0] ** 2 + a[2] ** 2, a[0] ** 2 + a[1] ** 2])
+        return cls.from_function(fn, a, h, nodes, V, mom)
+
+    @classmethod
+    def from_library_grain(cls, grain):
+        """Build a shape from one ``library.h5`` grain record.
+
+        Parameters
+        ----------
+        grain : mapping (dict or ``h5py.Group`` ``grains/<id>``)
+            With ``sdf`` (float32 [z, y, x], m, negative inside, LAB frame),
+            ``origin`` (lab (x, y, z) of voxel [0, 0, 0]'s centre, m), ``spacing``
+            (dz, dy, dx), ``nodes`` (N x 3, body frame), ``volume`` (m^3),
+            ``centroid`` (lab, m), ``moments`` (ascending, per unit density, m^5) and
+            ``orientation`` (w, x, y, z; body to lab).
+
+        Notes
+        -----
+        The lab-frame sdf is **resampled** into the body frame: a body grid of
+        isotropic spacing ``h = min(spacing)`` covers the nodes' extent plus three
+        voxels; each body grid point ``p`` maps to the lab point
+        ``centroid + R(orientation) p``, where the lab sdf is interpolated
+        trilinearly.  Points outside the lab grid take the nearest lab grid value
+        plus their distance to the grid (an upper bound of the distance, positive).
+        Moments are checked against the resampled solid (a factor of more than 1.5
+        off means they are not per unit density, and raises InputError).
+        """
+        from scipy.ndimage import map_coordinates
+
+        def get(key):
+            try:
+                v = grain[key]
+            except (KeyError, TypeError):
+                raise InputError(f"library grain record lacks '{key}'") from None
+            return np.asarray(v[()] if hasattr(v, "shape") and not isinstance(v, np.ndarray) else v)
+
+        sdf_lab = get("sdf").astype(np.float64)
+        origin = get("origin").astype(float).reshape(3)
+        spacing = get("spacing").astype(float).ravel()
+        if spacing.size == 1:
+            spacing = np.repeat(spacing, 3)
+        nodes = get("nodes").astype(float)
+        volume = float(get("volume"))
+        centroid = get("centroid").astype(float).reshape(3)
+        moments = get("moments").astype(float).reshape(3)
+        q = get("orientation").astype(float).reshape(4)
+        q = q / np.linalg.norm(q)
+        R = quat_to_matrix(q)
+        dz, dy, dx = spacing
+        h = float(spacing.min())
+        lo = nodes.min(axis=0) - 3 * h
+        hi = nodes.max(axis=0) + 3 * h
+        n = np.maximum(2, np.ceil((hi - lo) / h).astype(int) + 1)
+        xs = lo[0] + h * np.arange(n[0])
+        ys = lo[1] + h * np.arange(n[1])
+        zs = lo[2] + h * np.arange(n[2])
+        Z, Y, X = np.meshgrid(zs, ys, xs, indexing="ij")
+        P = np.stack([X.ravel(), Y.ravel(), Z.ravel()])  # body (x, y, z)
+        L = centroid[:, None] + R @ P  # lab (x, y, z)
+        # lab voxel coordinates [z, y, x]
+        cz = (L[2] - origin[2]) / dz
+        cy = (L[1] - origin[1]) / dy
+        cx = (L[0] - origin[0]) / dx
+        shp = sdf_lab.shape
+        vals = map_coordinates(sdf_lab, np.stack([cz, cy, cx]), order=1, mode="nearest")
+        ez = np.maximum(0, np.maximum(-cz, cz - (shp[0] - 1))) * dz
+        ey = np.maximum(0, np.maximum(-cy, cy - (shp[1] - 1))) * dy
+        ex = np.maximum(0, np.maximum(-cx, cx - (shp[2] - 1))) * dx
+        outside = np.sqrt(ex * ex + ey * ey + ez * ez)
+        vals = np.where(outside > 0, np.maximum(vals, 0) + outside, vals)
+        sdf_body = vals.reshape(Z.shape).astype(np.float32)
+        # check moments against the resampled solid
+        inside = sdf_body < 0
+        if inside.sum() >= 8:
+            cell = h**3
+            r2 = np.stack([Y**2 + Z**2, X**2 + Z**2, X**2 + Y**2])
+            mom_grid = np.array([(r2[k] * inside).sum() * cell for k in range(3)])
+            ratio = moments / np.maximum(mom_grid, 1e-300)
+            if np.any(ratio > 1.5) or np.any(ratio < 1 / 1.5):
+                raise InputError(
+                    f"library grain moments {moments} disagree with the grain's sdf ({mom_grid}); "
+                    "they must be per unit density (m^5), ascending, about the principal axes")
+        return cls(sdf_body, (h, h, h), lo, nodes, volume, moments)
+
+
+# --------------------------------------------------------------------------- quaternions
+def quat_to_matrix(q):
+    """Rotation matrix (3, 3) of a unit quaternion (w, x, y, z), body to lab."""
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def random_quaternions(n, rng=None):
+    """``n`` uniformly random unit quaternions (w, x, y, z) (Shoemake), shape (n, 4)."""
+    rng = np.random.default_rng(rng)
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1 - u1), np.sqrt(u1)
+    return np.column_stack([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2),
+                            b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)])
+
+
+# --------------------------------------------------------------------------- packing
+def pack_shapes(shapes):
+    """Flatten shapes into the arrays read by the numba kernels.
+
+    Returns
+    -------
+    tuple
+        ``(stype int32[S], srad[S] (contact radius), sbound[S], ssize[S], svol[S],
+        smom[S,3], scyl[S,2] (r, half length), node_off int64[S+1], nodes[M,3],
+        sdf_off int64[S], sdf_dims int64[S,3] (nx, ny, nz), sdf_org[S,3] (x, y, z),
+        sdf_h[S,3] (hx, hy, hz), sdf_data float32[K])``
+    """
+    if len(shapes) == 0:
+        raise ParameterError("shapes must hold at least one shape")
+    S = len(shapes)
+    stype = np.zeros(S, np.int32)
+    srad = np.zeros(S)
+    sbound = np.zeros(S)
+    ssize = np.zeros(S)
+    svol = np.zeros(S)
+    smom = np.zeros((S, 3))
+    scyl = np.zeros((S, 2))
+    node_off = np.zeros(S + 1, np.int64)
+    sdf_off = np.zeros(S, np.int64)
+    sdf_dims = np.ones((S, 3), np.int64)
+    sdf_org = np.zeros((S, 3))
+    sdf_h = np.ones((S, 3))
+    nodes, sdfs = [], []
+    koff = 0
+    for k, s in enumerate(shapes):
+        if not isinstance(s, _Shape):
+            raise ParameterError(f"shapes[{k}] is {type(s).__name__}, not a SphereShape, CylinderShape or LevelSetShape")
+        stype[k] = s.kind
+        srad[k] = s.contact_radius
+        sbound[k] = s.bound
+        ssize[k] = s.size
+        svol[k] = s.volume
+        smom[k] = s.moments
+        node_off[k + 1] = node_off[k] + len(s.nodes)
+        nodes.append(s.nodes)
+        if s.kind == CYLINDER:
+            scyl[k] = (s.radius, 0.5 * s.length)
+        if s.kind == LEVELSET:
+            nz, ny, nx = s.sdf.shape
+            sdf_off[k] = koff
+            sdf_dims[k] = (nx, ny, nz)
+            sdf_org[k] = s.origin
+            dzs, dys, dxs = s.spacing
+            sdf_h[k] = (dxs, dys, dzs)
+            sdfs.append(s.sdf.ravel())
+            koff += s.sdf.size
+    nodes = np.ascontiguousarray(np.vstack(nodes) if node_off[-1] else np.zeros((1, 3)))
+    sdf_data = np.concatenate(sdfs).astype(np.float32) if sdfs else np.zeros(1, np.float32)
+    return (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
+            sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data)

@@ -1,0 +1,825 @@
+"""Contact laws and the narrow phase (numba).
+
+Geometry (narrow phase)
+-----------------------
+Every contact between two bodies (or a body and a wall) is reduced to ONE contact
+point per pair: overlap ``delta``, unit normal ``n`` pointing from body j to body i
+(force on i is ``+F_n n``), and contact point ``x_c``.
+
+- sphere-sphere, sphere-plane, sphere-cylinder wall: analytic.
+- sphere-cylinder: the exact signed distance of the finite cylinder at the sphere
+  centre (``delta = r - phi_cyl(c)``, ``n`` its gradient).
+- node-based pairs (a cylinder or a level-set grain against a wall, a cylinder or a
+  level set; a level set against a sphere): the surface nodes of body A are
+  evaluated in the signed distance ``phi_B`` of body B (analytic for walls, spheres
+  and cylinders; trilinear interpolation on B's grid for level sets, nodes outside
+  B's grid are outside), and - symmetrised, master/slave - the nodes of B in
+  ``phi_A``.  Of all penetrating nodes (``phi < 0``) the contact takes
+  ``delta = max(-phi)``, the normal as the penetration-weighted mean of
+  ``+grad phi_B`` and ``-grad phi_A``, and ``x_c`` as the penetration-weighted
+  centroid of the penetrating nodes.  One contact per pair makes the force
+  independent of the node density (a flat face resting on a wall pushes through
+  the centroid of its penetrating nodes, and tilting it moves the point towards
+  the deeper side, so it rests without rocking); its limit is a non-convex pair
+  touching at two separate places, whose contacts are merged.  Sphere against a
+  level set uses the level set's nodes only (the sphere's distance is exact).
+
+Contact law (one per pair, in SI)
+---------------------------------
+Normal: linear ``F_el = k_n delta`` (tangent stiffness ``S = k_n``) or Hertz
+``F_el = 4/3 E* sqrt(R* delta) delta`` (``S = 2 E* sqrt(R* delta)``); dashpot
+``F_d = -a sqrt(m* S) v_n`` with ``a`` calibrated from the restitution
+(:func:`damping_for_restitution`); ``F_n = max(0, F_el + F_d)`` (no attraction).
+Tangential: spring ``k_t = r_t k_n`` (linear) or ``8 G* sqrt(R* delta)`` (Mindlin)
+on the accumulated tangential displacement (history per contact, rotated into the
+current tangent plane each step), dashpot ``a sqrt(m* k_t)``, Coulomb limit
+``|F_t| <= mu F_n`` (sliding resets the spring to the limit).  Rolling resistance
+(optional): elastic-plastic spring torque ``k_r = 2.25 S mu_r^2 R*^2`` on the
+relative rolling rotation, limited to ``mu_r R* F_n``.
+
+Initially overlapping bodies
+----------------------------
+A contact first detected with ``delta > delta_cap`` (``delta_cap`` = ``cap_frac``
+(default 0.02) times the smaller body size; an impact first detected at ``v dt`` is
+far below it) is an *initial overlap*: its elastic force is held at ``F_el(delta_cap)``
+and its dashpot is critical (``2 sqrt(m* S(delta_cap))``) until ``delta`` has fallen
+below ``delta_cap``.  The two bodies then separate at a normal speed of at most
+``F_el(delta_cap) / (2 sqrt(m* S(delta_cap)))`` (= ``delta_cap sqrt(k_n / m*) / 2``
+for the linear law; for Hertz ``delta_cap sqrt(S(delta_cap) / m*) / 3``), instead of
+being launched with the stored elastic energy.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from numba import njit, prange
+
+from .broadphase import min_image
+
+# indices into the parameter vector P
+P_DT, P_GX, P_GY, P_GZ, P_LAW, P_KN, P_KTR, P_ES, P_GS, P_DAMP, P_MU, P_MUW, P_MUR, P_CAP = range(14)
+N_PARAMS = 14
+LAW_LINEAR, LAW_HERTZ = 0, 1
+HIST = 6  # history columns: tangential spring (3), rolling torque (3)
+
+
+# --------------------------------------------------------------------------- calibration
+@njit(cache=True)
+def _restitution_of(law, a, h):
+    """Rebound/impact speed ratio of an isolated dimensionless impact (m = k = v0 = 1)."""
+    d = 0.0
+    v = 1.0  # d' (approach speed)
+    t = 0.0
+    for _ in range(10_000_000):
+        # RK4 on (d, v), force clamped at zero
+        k1d = v
+        k1v = -_dimless_force(law, a, d, v)
+        k2d = v + 0.5 * h * k1v
+        k2v = -_dimless_force(law, a, d + 0.5 * h * k1d, v + 0.5 * h * k1v)
+        k3d = v + 0.5 * h * k2v
+        k3v = -_dimless_force(law, a, d + 0.5 * h * k2d, v + 0.5 * h * k2v)
+        k4d = v + h * k3v
+        k4v = -_dimless_force(law, a, d + h * k3d, v + h * k3v)
+        dn = d + h / 6 * (k1d + 2 * k2d + 2 * k3d + k4d)
+        vn = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        t += h
+        if dn <= 0.0:
+            # linear interpolation of the exit speed at d = 0
+            frac = d / (d - dn)
+            return -(v + frac * (vn - v))
+        if vn < 0.0 and _dimless_force(law, a, dn, vn) <= 0.0:
+            return -vn  # force vanished while separating: the bodies leave at this speed
+        d = dn
+        v = vn
+    return 0.0
+
+
+@njit(cache=True)
+def _dimless_force(law, a, d, v):
+    if d <= 0.0:
+        return 0.0
+    if law == LAW_LINEAR:
+        f = d + a * v
+    else:
+        s = 1.5 * math.sqrt(d)
+        f = d * math.sqrt(d) + a * math.sqrt(s) * v
+    return f if f > 0.0 else 0.0
+
+
+@lru_cache(maxsize=64)
+def damping_for_restitution(e, law="linear"):
+    """Dashpot coefficient ``a`` (``F_d = -a sqrt(m* S) v_n``) giving restitution ``e``.
+
+    For both laws the restitution of ``F_n = max(0, F_el - a sqrt(m* S) v_n)`` depends
+    on ``a`` only (not on the impact speed, masses or stiffness), so ``a`` is found
+    once by bisection on an accurately integrated dimensionless impact.  Without the
+    zero clamp the linear law would give ``a = 2 beta``, ``beta = -ln e /
+    sqrt(ln^2 e + pi^2)`` (:func:`lbdem.references.restitution_to_damping_ratio`);
+    the clamp makes a slightly larger ``a`` necessary.
+
+    Parameters
+    ----------
+    e : float in (0, 1]
+    law : {"linear", "hertz"}
+
+    Returns
+    -------
+    float
+    """
+    if e >= 1.0:
+        return 0.0
+    code = LAW_LINEAR if law == "linear" else LAW_HERTZ
+    lo, hi = 0.0, 1.0
+    while _restitution_of(code, hi, 2e-4) > e:
+        hi *= 2.0
+        if hi > 1e4:
+            break
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if _restitution_of(code, mid, 2e-4) > e:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+# --------------------------------------------------------------------------- small helpers
+@njit(cache=True, inline="always")
+def quat_matrix(q0, q1, q2, q3):
+    """Rotation matrix entries (row-major 9-tuple) of quaternion (w, x, y, z)."""
+    return (1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2),
+            2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 - q0 * q1),
+            2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2))
+
+
+@njit(cache=True)
+def sdf_cylinder(px, py, pz, r, hl):
+    """Signed distance of a solid cylinder (axis z, radius r, half length hl) and its
+    unit gradient at (px, py, pz)."""
+    rho = math.sqrt(px * px + py * py)
+    dr = rho - r
+    dz = abs(pz) - hl
+    sz = 1.0 if pz >= 0 else -1.0
+    if rho > 1e-300:
+        ex = px / rho
+        ey = py / rho
+    else:
+        ex = 1.0
+        ey = 0.0
+    if dr > 0.0 and dz > 0.0:
+        d = math.sqrt(dr * dr + dz * dz)
+        return d, dr * ex / d, dr * ey / d, dz * sz / d
+    if dr > dz:
+        return dr, ex, ey, 0.0
+    return dz, 0.0, 0.0, sz
+
+
+@njit(cache=True)
+def sdf_grid(data, off, nx, ny, nz, ox, oy, oz, hx, hy, hz, px, py, pz):
+    """Trilinear signed distance and its gradient on a level-set grid.
+
+    Returns ``(inside_grid, phi, gx, gy, gz)``; points outside the grid return
+    ``inside_grid = False``.
+    """
+    u = (px - ox) / hx
+    v = (py - oy) / hy
+    w = (pz - oz) / hz
+    if u < 0.0 or v < 0.0 or w < 0.0 or u > nx - 1 or v > ny - 1 or w > nz - 1:
+        return False, 1.0, 0.0, 0.0, 0.0
+    i = int(u)
+    j = int(v)
+    k = int(w)
+    if i > nx - 2:
+        i = nx - 2
+    if j > ny - 2:
+        j = ny - 2
+    if k > nz - 2:
+        k = nz - 2
+    fu = u - i
+    fv = v - j
+    fw = w - k
+    sxy = nx * ny
+    b = off + k * sxy + j * nx + i
+    c000 = data[b]
+    c100 = data[b + 1]
+    c010 = data[b + nx]
+    c110 = data[b + nx + 1]
+    c001 = data[b + sxy]
+    c101 = data[b + sxy + 1]
+    c011 = data[b + sxy + nx]
+    c111 = data[b + sxy + nx + 1]
+    c00 = c000 + (c100 - c000) * fu
+    c10 = c010 + (c110 - c010) * fu
+    c01 = c001 + (c101 - c001) * fu
+    c11 = c011 + (c111 - c011) * fu
+    c0 = c00 + (c10 - c00) * fv
+    c1 = c01 + (c11 - c01) * fv
+    phi = c0 + (c1 - c0) * fw
+    # derivatives of the trilinear interpolant
+    dx0 = (c100 - c000) + (c110 - c010 - c100 + c000) * fv
+    dx1 = (c101 - c001) + (c111 - c011 - c101 + c001) * fv
+    gx = (dx0 + (dx1 - dx0) * fw) / hx
+    dy0 = c10 - c00
+    dy1 = c11 - c01
+    gy = (dy0 + (dy1 - dy0) * fw) / hy
+    gz = (c1 - c0) / hz
+    return True, phi, gx, gy, gz
+
+
+@njit(cache=True)
+def body_sdf(s, px, py, pz, stype, srad, scyl, sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data):
+    """Signed distance (and gradient) of shape ``s`` at body-frame point p."""
+    t = stype[s]
+    if t == 0:
+        rr = math.sqrt(px * px + py * py + pz * pz)
+        if rr > 1e-300:
+            return True, rr - srad[s], px / rr, py / rr, pz / rr
+        return True, -srad[s], 0.0, 0.0, 1.0
+    if t == 1:
+        d, gx, gy, gz = sdf_cylinder(px, py, pz, scyl[s, 0], scyl[s, 1])
+        return True, d, gx, gy, gz
+    return sdf_grid(sdf_data, sdf_off[s], sdf_dims[s, 0], sdf_dims[s, 1], sdf_dims[s, 2],
+                    sdf_org[s, 0], sdf_org[s, 1], sdf_org[s, 2],
+                    sdf_h[s, 0], sdf_h[s, 1], sdf_h[s, 2], px, py, pz)
+
+
+@njit(cache=True)
+def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, nodes,
+               sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data):
+    """Nodes of body A (shape ``sa``) against the signed distance of body B.
+
+    Returns ``(dmax, sw, nx, ny, nz, px, py, pz, nevals)``: the deepest penetration,
+    the sum of penetrations, the penetration-weighted sums of ``grad phi_B`` (lab)
+    and of node positions (lab), and the number of node evaluations.
+    """
+    Ra = quat_matrix(qa[0], qa[1], qa[2], qa[3])
+    Rb = quat_matrix(qb[0], qb[1], qb[2], qb[3])
+    # M = Rb^T Ra ; t = Rb^T (xa - xb)
+    m00 = Rb[0] * Ra[0] + Rb[3] * Ra[3] + Rb[6] * Ra[6]
+    m01 = Rb[0] * Ra[1] + Rb[3] * Ra[4] + Rb[6] * Ra[7]
+    m02 = Rb[0] * Ra[2] + Rb[3] * Ra[5] + Rb[6] * Ra[8]
+    m10 = Rb[1] * Ra[0] + Rb[4] * Ra[3] + Rb[7] * Ra[6]
+    m11 = Rb[1] * Ra[1] + Rb[4] * Ra[4] + Rb[7] * Ra[7]
+    m12 = Rb[1] * Ra[2] + Rb[4] * Ra[5] + Rb[7] * Ra[8]
+    m20 = Rb[2] * Ra[0] + Rb[5] * Ra[3] + Rb[8] * Ra[6]
+    m21 = Rb[2] * Ra[1] + Rb[5] * Ra[4] + Rb[8] * Ra[7]
+    m22 = Rb[2] * Ra[2] + Rb[5] * Ra[5] + Rb[8] * Ra[8]
+    dx = xa[0] - xb[0]
+    dy = xa[1] - xb[1]
+    dz = xa[2] - xb[2]
+    tx = Rb[0] * dx + Rb[3] * dy + Rb[6] * dz
+    ty = Rb[1] * dx + Rb[4] * dy + Rb[7] * dz
+    tz = Rb[2] * dx + Rb[5] * dy + Rb[8] * dz
+    bb = sbound[sb] * sbound[sb]
+    dmax = 0.0
+    sw = 0.0
+    gxs = 0.0
+    gys = 0.0
+    gzs = 0.0
+    pxs = 0.0
+    pys = 0.0
+    pzs = 0.0
+    n0 = node_off[sa]
+    n1 = node_off[sa + 1]
+    for k in range(n0, n1):
+        ax = nodes[k, 0]
+        ay = nodes[k, 1]
+        az = nodes[k, 2]
+        px = m00 * ax + m01 * ay + m02 * az + tx
+        py = m10 * ax + m11 * ay + m12 * az + ty
+        pz = m20 * ax + m21 * ay + m22 * az + tz
+        if px * px + py * py + pz * pz > bb:
+            continue
+        ok, phi, gx, gy, gz = body_sdf(sb, px, py, pz, stype, srad, scyl, sdf_off, sdf_dims,
+                                       sdf_org, sdf_h, sdf_data)
+        if ok and phi < 0.0:
+            w = -phi
+            g = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if g > 0.0:
+                gx /= g
+                gy /= g
+                gz /= g
+            if w > dmax:
+                dmax = w
+            sw += w
+            gxs += w * gx
+            gys += w * gy
+            gzs += w * gz
+            pxs += w * px
+            pys += w * py
+            pzs += w * pz
+    nev = n1 - n0
+    if sw == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nev
+    # to lab: vectors R_b v, points x_b + R_b p
+    lgx = Rb[0] * gxs + Rb[1] * gys + Rb[2] * gzs
+    lgy = Rb[3] * gxs + Rb[4] * gys + Rb[5] * gzs
+    lgz = Rb[6] * gxs + Rb[7] * gys + Rb[8] * gzs
+    lpx = xb[0] * sw + Rb[0] * pxs + Rb[1] * pys + Rb[2] * pzs
+    lpy = xb[1] * sw + Rb[3] * pxs + Rb[4] * pys + Rb[5] * pzs
+    lpz = xb[2] * sw + Rb[6] * pxs + Rb[7] * pys + Rb[8] * pzs
+    return dmax, sw, lgx, lgy, lgz, lpx, lpy, lpz, nev
+
+
+@njit(cache=True)
+def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes):
+    """Nodes of body A against a sphere (centre xs, radius rs); as :func:`nodes_into`
+    but the weighted normal is ``-grad phi_sphere`` (pointing from A into the sphere
+    is +grad; we return the direction from the sphere towards A)."""
+    Ra = quat_matrix(qa[0], qa[1], qa[2], qa[3])
+    dx = xs[0] - xa[0]
+    dy = xs[1] - xa[1]
+    dz = xs[2] - xa[2]
+    cx = Ra[0] * dx + Ra[3] * dy + Ra[6] * dz
+    cy = Ra[1] * dx + Ra[4] * dy + Ra[7] * dz
+    cz = Ra[2] * dx + Ra[5] * dy + Ra[8] * dz
+    rr = rs * rs
+    dmax = 0.0
+    sw = 0.0
+    gxs = 0.0
+    gys = 0.0
+    gzs = 0.0
+    pxs = 0.0
+    pys = 0.0
+    pzs = 0.0
+    n0 = node_off[sa]
+    n1 = node_off[sa + 1]
+    for k in range(n0, n1):
+        ax = nodes[k, 0] - cx
+        ay = nodes[k, 1] - cy
+        az = nodes[k, 2] - cz
+        d2 = ax * ax + ay * ay + az * az
+        if d2 >= rr:
+            continue
+        d = math.sqrt(d2)
+        w = rs - d
+        if d > 0.0:
+            ax /= d
+            ay /= d
+            az /= d
+        if w > dmax:
+            dmax = w
+        sw += w
+        gxs += w * ax
+        gys += w * ay
+        gzs += w * az
+        pxs += w * nodes[k, 0]
+        pys += w * nodes[k, 1]
+        pzs += w * nodes[k, 2]
+    nev = n1 - n0
+    if sw == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nev
+    lgx = Ra[0] * gxs + Ra[1] * gys + Ra[2] * gzs
+    lgy = Ra[3] * gxs + Ra[4] * gys + Ra[5] * gzs
+    lgz = Ra[6] * gxs + Ra[7] * gys + Ra[8] * gzs
+    lpx = xa[0] * sw + Ra[0] * pxs + Ra[1] * pys + Ra[2] * pzs
+    lpy = xa[1] * sw + Ra[3] * pxs + Ra[4] * pys + Ra[5] * pzs
+    lpz = xa[2] * sw + Ra[6] * pxs + Ra[7] * pys + Ra[8] * pzs
+    return dmax, sw, lgx, lgy, lgz, lpx, lpy, lpz, nev
+
+
+@njit(cache=True)
+def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, nodes,
+                  sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data):
+    """Narrow phase of bodies i and j (``xj`` = periodic image nearest to ``xi``).
+
+    Returns ``(delta, nx, ny, nz, cx, cy, cz, nevals)`` with n from j to i;
+    ``delta <= 0``: no contact.
+    """
+    ti = stype[si]
+    tj = stype[sj]
+    if ti == 0 and tj == 0:
+        dx = xi[0] - xj[0]
+        dy = xi[1] - xj[1]
+        dz = xi[2] - xj[2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        delta = srad[si] + srad[sj] - d
+        if delta <= 0.0 or d == 0.0:
+            return delta, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], 0
+        nx = dx / d
+        ny = dy / d
+        nz = dz / d
+        a = srad[sj] - 0.5 * delta
+        return delta, nx, ny, nz, xj[0] + a * nx, xj[1] + a * ny, xj[2] + a * nz, 0
+    if (ti == 0 and tj == 1) or (ti == 1 and tj == 0):
+        # sphere-cylinder, analytic
+        if ti == 0:
+            xs, sc, xc, qc, sign = xi, si, xj, qj, 1.0
+        else:
+            xs, sc, xc, qc, sign = xj, sj, xi, qi, -1.0
+        ss = si if ti == 0 else sj
+        R = quat_matrix(qc[0], qc[1], qc[2], qc[3])
+        dx = xs[0] - xc[0]
+        dy = xs[1] - xc[1]
+        dz = xs[2] - xc[2]
+        px = R[0] * dx + R[3] * dy + R[6] * dz
+        py = R[1] * dx + R[4] * dy + R[7] * dz
+        pz = R[2] * dx + R[5] * dy + R[8] * dz
+        phi, gx, gy, gz = sdf_cylinder(px, py, pz, scyl[sc, 0], scyl[sc, 1])
+        rs = srad[ss]
+        delta = rs - phi
+        if delta <= 0.0:
+            return delta, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], 0
+        # gradient (from cylinder to sphere) in the lab
+        nx = R[0] * gx + R[1] * gy + R[2] * gz
+        ny = R[3] * gx + R[4] * gy + R[5] * gz
+        nz = R[6] * gx + R[7] * gy + R[8] * gz
+        a = rs - 0.5 * delta
+        cx = xs[0] - a * nx
+        cy = xs[1] - a * ny
+        cz = xs[2] - a * nz
+        return delta, sign * nx, sign * ny, sign * nz, cx, cy, cz, 1
+    if ti == 0 or tj == 0:
+        # sphere against a level set: nodes of the level set in the sphere
+        if ti == 0:
+            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(sj, xj, qj, xi, srad[si], node_off, nodes)
+            sign = -1.0  # returned normal points from the sphere (i) to j
+        else:
+            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(si, xi, qi, xj, srad[sj], node_off, nodes)
+            sign = 1.0
+        if sw == 0.0:
+            return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], nev
+        g = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if g == 0.0:
+            return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], nev
+        return dm, sign * gx / g, sign * gy / g, sign * gz / g, px / sw, py / sw, pz / sw, nev
+    # node-based, both ways (symmetrised master/slave)
+    d1, w1, g1x, g1y, g1z, p1x, p1y, p1z, ne1 = nodes_into(si, xi, qi, sj, xj, qj, sbound, stype, srad, scyl,
+                                                           node_off, nodes, sdf_off, sdf_dims, sdf_org,
+                                                           sdf_h, sdf_data)
+    d2, w2, g2x, g2y, g2z, p2x, p2y, p2z, ne2 = nodes_into(sj, xj, qj, si, xi, qi, sbound, stype, srad, scyl,
+                                                           node_off, nodes, sdf_off, sdf_dims, sdf_org,
+                                                           sdf_h, sdf_data)
+    sw = w1 + w2
+    if sw == 0.0:
+        return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], ne1 + ne2
+    nx = g1x - g2x
+    ny = g1y - g2y
+    nz = g1z - g2z
+    g = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if g == 0.0:
+        return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], ne1 + ne2
+    delta = d1 if d1 > d2 else d2
+    return (delta, nx / g, ny / g, nz / g, (p1x + p2x) / sw, (p1y + p2y) / sw, (p1z + p2z) / sw,
+            ne1 + ne2)
+
+
+@njit(cache=True)
+def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes):
+    """Narrow phase of a body against a wall; returns ``(delta, n, x_c, nevals)``
+    with n pointing from the wall into the container."""
+    t = stype[s]
+    if wt == 0:
+        dist = (x[0] - wpx) * wnx + (x[1] - wpy) * wny + (x[2] - wpz) * wnz
+        if dist >= sbound[s]:
+            return 0.0, wnx, wny, wnz, x[0], x[1], x[2], 0
+        if t == 0:
+            delta = srad[s] - dist
+            a = srad[s] - 0.5 * delta
+            return delta, wnx, wny, wnz, x[0] - a * wnx, x[1] - a * wny, x[2] - a * wnz, 0
+        R = quat_matrix(q[0], q[1], q[2], q[3])
+        bx = R[0] * wnx + R[3] * wny + R[6] * wnz
+        by = R[1] * wnx + R[4] * wny + R[7] * wnz
+        bz = R[2] * wnx + R[5] * wny + R[8] * wnz
+        dmax = 0.0
+        sw = 0.0
+        pxs = 0.0
+        pys = 0.0
+        pzs = 0.0
+        n0 = node_off[s]
+        n1 = node_off[s + 1]
+        for k in range(n0, n1):
+            d = dist + bx * nodes[k, 0] + by * nodes[k, 1] + bz * nodes[k, 2]
+            if d < 0.0:
+                w = -d
+                if w > dmax:
+                    dmax = w
+                sw += w
+                pxs += w * nodes[k, 0]
+                pys += w * nodes[k, 1]
+                pzs += w * nodes[k, 2]
+        if sw == 0.0:
+            return 0.0, wnx, wny, wnz, x[0], x[1], x[2], n1 - n0
+        pxs /= sw
+        pys /= sw
+        pzs /= sw
+        cx = x[0] + R[0] * pxs + R[1] * pys + R[2] * pzs
+        cy = x[1] + R[3] * pxs + R[4] * pys + R[5] * pzs
+        cz = x[2] + R[6] * pxs + R[7] * pys + R[8] * pzs
+        return dmax, wnx, wny, wnz, cx, cy, cz, n1 - n0
+    # inside of a vertical cylinder
+    ex = x[0] - wpx
+    ey = x[1] - wpy
+    rho = math.sqrt(ex * ex + ey * ey)
+    if rho + sbound[s] <= wr:
+        return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], 0
+    if t == 0:
+        if rho == 0.0:
+            return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], 0
+        ux = ex / rho
+        uy = ey / rho
+        delta = rho + srad[s] - wr
+        a = srad[s] - 0.5 * delta
+        return delta, -ux, -uy, 0.0, x[0] + a * ux, x[1] + a * uy, x[2], 0
+    R = quat_matrix(q[0], q[1], q[2], q[3])
+    dmax = 0.0
+    sw = 0.0
+    gxs = 0.0
+    gys = 0.0
+    pxs = 0.0
+    pys = 0.0
+    pzs = 0.0
+    n0 = node_off[s]
+    n1 = node_off[s + 1]
+    for k in range(n0, n1):
+        ax = nodes[k, 0]
+        ay = nodes[k, 1]
+        az = nodes[k, 2]
+        yx = x[0] + R[0] * ax + R[1] * ay + R[2] * az
+        yy = x[1] + R[3] * ax + R[4] * ay + R[5] * az
+        fx = yx - wpx
+        fy = yy - wpy
+        rk = math.sqrt(fx * fx + fy * fy)
+        d = rk - wr
+        if d > 0.0:
+            yz = x[2] + R[6] * ax + R[7] * ay + R[8] * az
+            if d > dmax:
+                dmax = d
+            sw += d
+            gxs -= d * fx / rk
+            gys -= d * fy / rk
+            pxs += d * yx
+            pys += d * yy
+            pzs += d * yz
+    if sw == 0.0:
+        return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], n1 - n0
+    g = math.sqrt(gxs * gxs + gys * gys)
+    return dmax, gxs / g, gys / g, 0.0, pxs / sw, pys / sw, pzs / sw, n1 - n0
+
+
+# --------------------------------------------------------------------------- contact law
+@njit(cache=True)
+def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu, P, hist, row, flag):
+    """Force on body i (and rolling torque on i) for one contact; updates history.
+
+    Parameters
+    ----------
+    delta : overlap (> 0), m; n : unit normal from j to i
+    v : relative velocity of i w.r.t. j at the contact point, m/s
+    w : relative angular velocity ``omega_i - omega_j``, 1/s
+    meff, reff : effective mass (kg) and radius (m)
+    dcap : overlap limit of an initial overlap, m
+    mu : friction coefficient
+    P : parameter vector; hist (.., 6), flag (..,): history arrays; row: their row
+
+    Returns
+    -------
+    (Fx, Fy, Fz, Mx, My, Mz, elastic_energy)
+    """
+    dt = P[P_DT]
+    fl = flag[row]
+    if fl == 0:
+        fl = 2 if delta > dcap else 1
+    elif fl == 2 and delta <= dcap:
+        fl = 1
+    flag[row] = fl
+    de = delta
+    if fl == 2:
+        de = dcap
+    if P[P_LAW] == LAW_LINEAR:
+        kn = P[P_KN]
+        fel = kn * de
+        S = kn
+        energy = 0.5 * kn * de * de
+        kt = P[P_KTR] * kn
+    else:
+        es = P[P_ES]
+        sq = math.sqrt(reff * de)
+        fel = 4.0 / 3.0 * es * sq * de
+        S = 2.0 * es * sq
+        energy = 8.0 / 15.0 * es * sq * de * de
+        kt = 8.0 * P[P_GS] * math.sqrt(reff * delta)
+    if fl == 2:
+        energy += fel * (delta - dcap)
+        cn = 2.0 * math.sqrt(meff * S)
+    else:
+        cn = P[P_DAMP] * math.sqrt(meff * S)
+    vn = vx * nx + vy * ny + vz * nz
+    fn = fel - cn * vn
+    if fn < 0.0:
+        fn = 0.0
+    # tangential
+    vtx = vx - vn * nx
+    vty = vy - vn * ny
+    vtz = vz - vn * nz
+    sx = hist[row, 0]
+    sy = hist[row, 1]
+    sz = hist[row, 2]
+    mag0 = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if mag0 > 0.0:
+        sn = sx * nx + sy * ny + sz * nz
+        sx -= sn * nx
+        sy -= sn * ny
+        sz -= sn * nz
+        mag1 = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if mag1 > 0.0:
+            f = mag0 / mag1
+            sx *= f
+            sy *= f
+            sz *= f
+    sx += vtx * dt
+    sy += vty * dt
+    sz += vtz * dt
+    ct = P[P_DAMP] * math.sqrt(meff * kt)
+    ftx = -kt * sx - ct * vtx
+    fty = -kt * sy - ct * vty
+    ftz = -kt * sz - ct * vtz
+    ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
+    fmax = mu * fn
+    if ft > fmax:
+        if ft > 0.0:
+            f = fmax / ft
+            ftx *= f
+            fty *= f
+            ftz *= f
+        if kt > 0.0:
+            sx = -ftx / kt
+            sy = -fty / kt
+            sz = -ftz / kt
+        else:
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+    hist[row, 0] = sx
+    hist[row, 1] = sy
+    hist[row, 2] = sz
+    energy += 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+    # rolling resistance
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    mur = P[P_MUR]
+    if mur > 0.0:
+        wn = wx * nx + wy * ny + wz * nz
+        rx = wx - wn * nx
+        ry = wy - wn * ny
+        rz = wz - wn * nz
+        mx = hist[row, 3]
+        my = hist[row, 4]
+        mz = hist[row, 5]
+        m0 = math.sqrt(mx * mx + my * my + mz * mz)
+        if m0 > 0.0:
+            mn = mx * nx + my * ny + mz * nz
+            mx -= mn * nx
+            my -= mn * ny
+            mz -= mn * nz
+            m1 = math.sqrt(mx * mx + my * my + mz * mz)
+            if m1 > 0.0:
+                f = m0 / m1
+                mx *= f
+                my *= f
+                mz *= f
+        kr = 2.25 * S * mur * mur * reff * reff
+        mx -= kr * rx * dt
+        my -= kr * ry * dt
+        mz -= kr * rz * dt
+        mm = math.sqrt(mx * mx + my * my + mz * mz)
+        mlim = mur * reff * fn
+        if mm > mlim:
+            f = mlim / mm if mm > 0.0 else 0.0
+            mx *= f
+            my *= f
+            mz *= f
+        hist[row, 3] = mx
+        hist[row, 4] = my
+        hist[row, 5] = mz
+        if kr > 0.0:
+            energy += 0.5 * (mx * mx + my * my + mz * mz) / kr
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, energy
+
+
+@njit(cache=True, inline="always")
+def _clear(hist, flag, row):
+    for c in range(HIST):
+        hist[row, c] = 0.0
+    flag[row] = 0
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(cache=True, parallel=True)
+def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdelta, pE, nev,
+                lo, length, periodic, P, shapes):
+    """Contact forces of all candidate pairs (parallel over the first body).
+
+    Writes per pair: force on i ``pF``, torque on i ``pTi`` and on j ``pTj``,
+    overlap ``pdelta`` and elastic energy ``pE``; adds node evaluations to ``nev[i]``.
+    """
+    (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data) = shapes
+    N = x.shape[0]
+    cap = P[P_CAP]
+    mu = P[P_MU]
+    for i in prange(N):
+        si = sid[i]
+        xi = x[i]
+        cnt = 0
+        xj = np.empty(3)
+        for p in range(start[i], start[i + 1]):
+            j = pj[p]
+            sj = sid[j]
+            d2 = 0.0
+            for a in range(3):
+                xj[a] = xi[a] + min_image(x[j, a] - xi[a], length[a], periodic[a])
+                d2 += (xj[a] - xi[a]) ** 2
+            rb = sbound[si] + sbound[sj]
+            delta = 0.0
+            if d2 < rb * rb:
+                delta, nx, ny, nz, cx, cy, cz, ne = pair_geometry(
+                    si, xi, q[i], sj, xj, q[j], stype, srad, sbound, scyl, node_off, nodes,
+                    sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data)
+                cnt += ne
+            if delta <= 0.0:
+                _clear(hist, flag, p)
+                for a in range(3):
+                    pF[p, a] = 0.0
+                    pTi[p, a] = 0.0
+                    pTj[p, a] = 0.0
+                pdelta[p] = 0.0
+                pE[p] = 0.0
+                continue
+            rix = cx - xi[0]
+            riy = cy - xi[1]
+            riz = cz - xi[2]
+            rjx = cx - xj[0]
+            rjy = cy - xj[1]
+            rjz = cz - xj[2]
+            vx = v[i, 0] + w[i, 1] * riz - w[i, 2] * riy - (v[j, 0] + w[j, 1] * rjz - w[j, 2] * rjy)
+            vy = v[i, 1] + w[i, 2] * rix - w[i, 0] * riz - (v[j, 1] + w[j, 2] * rjx - w[j, 0] * rjz)
+            vz = v[i, 2] + w[i, 0] * riy - w[i, 1] * rix - (v[j, 2] + w[j, 0] * rjy - w[j, 1] * rjx)
+            meff = mass[i] * mass[j] / (mass[i] + mass[j])
+            reff = srad[si] * srad[sj] / (srad[si] + srad[sj])
+            dcap = cap * min(ssize[si], ssize[sj])
+            fx, fy, fz, mx, my, mz, en = contact_law(
+                delta, nx, ny, nz, vx, vy, vz, w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
+                meff, reff, dcap, mu, P, hist, p, flag)
+            pF[p, 0] = fx
+            pF[p, 1] = fy
+            pF[p, 2] = fz
+            pTi[p, 0] = riy * fz - riz * fy + mx
+            pTi[p, 1] = riz * fx - rix * fz + my
+            pTi[p, 2] = rix * fy - riy * fx + mz
+            pTj[p, 0] = -(rjy * fz - rjz * fy) - mx
+            pTj[p, 1] = -(rjz * fx - rjx * fz) - my
+            pTj[p, 2] = -(rjx * fy - rjy * fx) - mz
+            pdelta[p] = delta
+            pE[p] = en
+        nev[i] += cnt
+
+
+@njit(cache=True)
+def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P, shapes):
+    """Sum of wall forces and torques on body ``a``; returns (F(3), T(3), nevals)."""
+    (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data) = shapes
+    wtype, wp, wn, wr, nwall = walls
+    s = sid[a]
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    nev = 0
+    mu = P[P_MUW]
+    for k in range(nwall):
+        row = a * nwall + k
+        delta, nx, ny, nz, cx, cy, cz, ne = wall_geometry(
+            s, x[a], q[a], wtype[k], wp[k, 0], wp[k, 1], wp[k, 2], wn[k, 0], wn[k, 1], wn[k, 2], wr[k],
+            stype, srad, sbound, node_off, nodes)
+        nev += ne
+        if delta <= 0.0:
+            _clear(whist, wflag, row)
+            wdelta[row] = 0.0
+            wE[row] = 0.0
+            continue
+        rx = cx - x[a, 0]
+        ry = cy - x[a, 1]
+        rz = cz - x[a, 2]
+        vx = v[a, 0] + w[a, 1] * rz - w[a, 2] * ry
+        vy = v[a, 1] + w[a, 2] * rx - w[a, 0] * rz
+        vz = v[a, 2] + w[a, 0] * ry - w[a, 1] * rx
+        dcap = P[P_CAP] * ssize[s]
+        gx, gy, gz, mx, my, mz, en = contact_law(delta, nx, ny, nz, vx, vy, vz, w[a, 0], w[a, 1], w[a, 2],
+                                                 mass[a], srad[s], dcap, mu, P, whist, row, wflag)
+        fx += gx
+        fy += gy
+        fz += gz
+        tx += ry * gz - rz * gy + mx
+        ty += rz * gx - rx * gz + my
+        tz += rx * gy - ry * gx + mz
+        wdelta[row] = delta
+        wE[row] = en
+    return fx, fy, fz, tx, ty, tz, nev
