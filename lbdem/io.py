@@ -1097,6 +1097,7 @@ def _check_dtype(dt, src):
 def iter_slabs(arr, max_bytes=SLAB_BYTES):
     """Yield ``(z0, slab)`` with ``slab = np.asarray(arr[z0:z1])`` of at most ``max_bytes``.
 
+    Slabs are in native byte order (converted slab by slab where the file is not).
     Works on numpy arrays, memmaps, lazily loaded xarray variables and h5py datasets,
     so that a 1000^3 stack is scanned with bounded memory.
     """
@@ -1105,7 +1106,10 @@ def iter_slabs(arr, max_bytes=SLAB_BYTES):
     step = max(1, int(max_bytes // per))
     for z0 in range(0, n, step):
         sl = arr[z0:z0 + step]
-        yield z0, np.asarray(getattr(sl, "values", sl))
+        sl = np.asarray(getattr(sl, "values", sl))
+        if not sl.dtype.isnative:
+            sl = sl.astype(sl.dtype.newbyteorder("="))
+        yield z0, sl
 
 
 def _check_finite(arr, src):

@@ -83,6 +83,17 @@ def test_tiff_unit_mm_and_compressed(tmp_path, img):
     _check(io.read_stack(p), img, VS)
 
 
+def test_tiff_big_endian_as_imagej_saves(tmp_path, img, capsys):
+    p = tmp_path / "be.tif"
+    tifffile.imwrite(p, img, imagej=True, byteorder=">", resolution=(1 / 1.5, 1 / 2.0),
+                     metadata={"spacing": 3.0, "unit": "micron", "axes": "ZYX"})
+    da = io.read_stack(p)
+    _check(da, img, VS)
+    assert da.dtype.isnative  # numba kernels need native byte order
+    assert main(["info", str(p)]) == 0
+    assert "uint16, big-endian" in capsys.readouterr().out
+
+
 def test_slices_natural_sort_folder_and_glob(tmp_path, img):
     d = tmp_path / "scan"
     d.mkdir()
