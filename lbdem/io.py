@@ -2,14 +2,18 @@
 
 Public API
 ----------
-read_stack      any supported CT format -> ``xarray.DataArray`` [z, y, x]
-stack_format    which reader :func:`read_stack` would use for a path
-as_dataarray    numpy array + voxel size -> DataArray with metre coordinates
-atomic_path     context manager: write to a temporary name, rename on success
-write_netcdf    Dataset/DataArray -> NetCDF4 (h5netcdf engine), atomically
-write_hdf5      dict of arrays (nested dicts = groups) -> HDF5, atomically
-write_tiff      3-D array -> multi-page TIFF with voxel size, atomically
-iter_slabs      iterate over a (memory-mapped or lazy) stack in z-slabs of bounded size
+read_stack          any supported CT format -> ``xarray.DataArray`` [z, y, x]
+stack_format        which reader :func:`read_stack` would use for a path
+list_datasets       the 3-D datasets / variables of an HDF5 / NetCDF file
+as_dataarray        numpy array + voxel size -> DataArray with metre coordinates
+normalise_voxel_size  scalar or (dz, dy, dx) -> (dz, dy, dx) in m, validated
+atomic_path         context manager: write to a temporary name, rename on success
+write_netcdf        Dataset/DataArray -> NetCDF4 (h5netcdf engine), atomically
+write_hdf5          dict of arrays (nested dicts = groups) -> HDF5, atomically
+write_tiff          3-D array -> multi-page TIFF with voxel size, atomically
+iter_slabs          iterate over a (memory-mapped or lazy) stack in z-slabs of bounded size
+stack_statistics    value range, porosity and label count, scanned in slabs (``lbdem info``)
+SliceStack          a folder of 2-D TIFF slices read on demand
 
 Conventions: dims ``("z", "y", "x")``; voxel i's centre at ``origin + (i + 0.5) * d``;
 attrs ``voxel_size = (dz, dy, dx)`` in m, ``units = "m"`` for the coordinates and the
@@ -897,9 +901,13 @@ def _choose_dataset(names, dataset, default_dataset, src, kind):
     if not names:
         raise InputError(f"{src}: no 3-D {kind} in this file")
     if default_dataset is not None:
+        want = str(default_dataset).strip("/")
         for n in names:
-            if n == default_dataset or n.strip("/") == str(default_dataset).strip("/"):
+            if n.strip("/") == want:
                 return n
+        base = [n for n in names if n.split("/")[-1] == want]
+        if len(base) == 1:  # e.g. "pore" finds "seg/pore"
+            return base[0]
     if len(names) == 1:
         return names[0]
     raise InputError(f"{src}: several 3-D {kind}s ({', '.join(names)}); choose one with {flag}")
@@ -968,6 +976,15 @@ def _open_hdf5(path, dataset, default_dataset, mmap=True):
         f = h5py.File(src, "r")
     except OSError as exc:
         raise InputError(f"{src}: not a readable HDF5 file ({exc})") from None
+    try:
+        return _read_hdf5_dataset(f, src, dataset, default_dataset, mmap)
+    finally:
+        f.close()
+
+
+def _read_hdf5_dataset(f, src, dataset, default_dataset, mmap):
+    import h5py
+
     names = []
 
     def visit(n, o):
@@ -999,10 +1016,8 @@ def _open_hdf5(path, dataset, default_dataset, mmap=True):
             data = np.memmap(src, dtype=ds.dtype, mode="r", shape=shape3, offset=offset)
     if data is None:
         data = ds[()].reshape(shape3) if ds.size else np.empty(shape3, ds.dtype)
-    origin = attrs.get("origin")
-    f.close()
     return _Opened(data, voxel_size=vs, vs_source=vsrc, name=name.split("/")[-1], dataset=name,
-                   attrs=_clean_read_attrs(attrs), origin=origin, is_bool=is_bool)
+                   attrs=_clean_read_attrs(attrs), origin=attrs.get("origin"), is_bool=is_bool)
 
 
 def _nonsingleton(shape):
@@ -1018,10 +1033,14 @@ def _open_netcdf(path, dataset, default_dataset):
     except Exception as exc:  # noqa: BLE001
         raise InputError(f"{src}: not a readable NetCDF file ({exc})") from None
     names = [str(n) for n, v in ds.data_vars.items() if len(_nonsingleton(v.shape)) >= 3]
-    name = _choose_dataset(names, dataset, default_dataset, src, "variable")
-    if name not in ds.variables:
-        raise InputError(f"{src}: no variable '{name}' (3-D variables: {', '.join(names) or 'none'}); "
-                         "pass one with --dataset")
+    try:
+        name = _choose_dataset(names, dataset, default_dataset, src, "variable")
+        if name not in ds.variables:
+            raise InputError(f"{src}: no variable '{name}' (3-D variables: "
+                             f"{', '.join(names) or 'none'}); pass one with --dataset")
+    except InputError:
+        ds.close()
+        raise
     var = ds[name]
     shape3 = _squeeze_to_3d(var.shape, f"{src}:{name}", "variable")
     attrs = dict(var.attrs)

@@ -166,6 +166,8 @@ def test_hdf5_roundtrip_groups_bool_and_default_dataset(tmp_path, img):
     da = io.read_stack(p, default_dataset="seg/pore")
     _check(da, pore, VS)
     assert da.attrs["dataset"] == "seg/pore" and da.attrs["source"].endswith("seg.h5:seg/pore")
+    assert io.read_stack(p, default_dataset="pore").attrs["dataset"] == "seg/pore"  # by basename
+    assert io.read_stack(p, default_dataset="absent", dataset="grey").attrs["dataset"] == "grey"
     import h5py
 
     with h5py.File(p) as f:  # Fiji/ilastik convention and root attrs
