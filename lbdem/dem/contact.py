@@ -30,10 +30,11 @@ Normal: linear ``F_el = k_n delta`` (tangent stiffness ``S = k_n``) or Hertz
 ``F_el = 4/3 E* sqrt(R* delta) delta`` (``S = 2 E* sqrt(R* delta)``); dashpot
 ``F_d = -a sqrt(m* S) v_n`` with ``a`` calibrated from the restitution
 (:func:`damping_for_restitution`); ``F_n = max(0, F_el + F_d)`` (no attraction).
-Tangential: spring ``k_t = r_t k_n`` (linear) or ``8 G* sqrt(R* delta)`` (Mindlin)
-on the accumulated tangential displacement (history per contact, rotated into the
-current tangent plane each step), dashpot ``a sqrt(m* k_t)``, Coulomb limit
-``|F_t| <= mu F_n`` (sliding resets the spring to the limit).  Rolling resistance
+Tangential: incremental spring ``dF_e = -k_t v_t dt`` with ``k_t = r_t k_n``
+(linear) or ``8 G* sqrt(R* delta)`` (Mindlin; on unloading ``F_e`` shrinks with
+``k_t``, so that the spring never creates energy); ``F_e`` is history per contact,
+rotated into the current tangent plane each step; dashpot ``a sqrt(m* k_t)``;
+Coulomb limit ``|F_t| <= mu F_n`` (sliding sets ``F_e`` to the limiting force).  Rolling resistance
 (optional): elastic-plastic spring torque ``k_r = 2.25 S mu_r^2 R*^2`` on the
 relative rolling rotation, limited to ``mu_r R* F_n``.
 
@@ -63,7 +64,7 @@ from .broadphase import min_image
 P_DT, P_GX, P_GY, P_GZ, P_LAW, P_KN, P_KTR, P_ES, P_GS, P_DAMP, P_MU, P_MUW, P_MUR, P_CAP = range(14)
 N_PARAMS = 14
 LAW_LINEAR, LAW_HERTZ = 0, 1
-HIST = 6  # history columns: tangential spring (3), rolling torque (3)
+HIST = 7  # history columns: tangential elastic force (3), rolling torque (3), last overlap
 
 
 # --------------------------------------------------------------------------- calibration
@@ -611,7 +612,7 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
     fn = fel - cn * vn
     if fn < 0.0:
         fn = 0.0
-    # tangential
+    # tangential: incremental elastic force (history), rotated into the tangent plane
     vtx = vx - vn * nx
     vty = vy - vn * ny
     vtz = vz - vn * nz
@@ -630,13 +631,21 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
             sx *= f
             sy *= f
             sz *= f
-    sx += vtx * dt
-    sy += vty * dt
-    sz += vtz * dt
+        # Mindlin unloading: the elastic tangential force shrinks with k_t
+        dprev = hist[row, 6]
+        if P[P_LAW] != LAW_LINEAR and delta < dprev and dprev > 0.0:
+            f = math.sqrt(delta / dprev)
+            sx *= f
+            sy *= f
+            sz *= f
+    hist[row, 6] = delta
+    sx -= kt * vtx * dt
+    sy -= kt * vty * dt
+    sz -= kt * vtz * dt
     ct = P[P_DAMP] * math.sqrt(meff * kt)
-    ftx = -kt * sx - ct * vtx
-    fty = -kt * sy - ct * vty
-    ftz = -kt * sz - ct * vtz
+    ftx = sx - ct * vtx
+    fty = sy - ct * vty
+    ftz = sz - ct * vtz
     ft = math.sqrt(ftx * ftx + fty * fty + ftz * ftz)
     fmax = mu * fn
     if ft > fmax:
@@ -645,18 +654,14 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
             ftx *= f
             fty *= f
             ftz *= f
-        if kt > 0.0:
-            sx = -ftx / kt
-            sy = -fty / kt
-            sz = -ftz / kt
-        else:
-            sx = 0.0
-            sy = 0.0
-            sz = 0.0
+        sx = ftx
+        sy = fty
+        sz = ftz
     hist[row, 0] = sx
     hist[row, 1] = sy
     hist[row, 2] = sz
-    energy += 0.5 * kt * (sx * sx + sy * sy + sz * sz)
+    if kt > 0.0:
+        energy += 0.5 * (sx * sx + sy * sy + sz * sz) / kt
     # rolling resistance
     mx = 0.0
     my = 0.0

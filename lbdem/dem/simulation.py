@@ -33,7 +33,8 @@ Stability guard
 Every ``check_interval`` steps the mechanical energy (kinetic + elastic) is compared
 with its value at the last insertion plus the work done since by gravity and the
 external forces: contacts only dissipate, so growth beyond 5 % of the largest energy
-seen (or any NaN) raises StabilityError naming dt and the stiffness.  Initial
+seen plus the energy of lifting every body by 5 % of its size (or any NaN) raises
+StabilityError naming dt and the stiffness.  Initial
 overlaps are released at a bounded speed (see :mod:`lbdem.dem.contact`).
 """
 
@@ -565,7 +566,11 @@ class Simulation:
         E = self.kinetic_energy() + self.elastic_energy()
         self._Escale = max(self._Escale, E, abs(self._work))
         excess = E - self._work - self._E0
-        if excess > 0.05 * self._Escale and excess > 0:
+        # tolerance: 5 % of the largest energy seen since the baseline, plus the energy of
+        # lifting every body by 5 % of its size (growth from an instability is exponential)
+        gmag = float(np.linalg.norm(self.gravity))
+        floor = 0.05 * gmag * float(np.sum(self._mass * self.shape_table[3][self._sid]))
+        if excess > 0.05 * self._Escale + floor and excess > 0:
             raise StabilityError(
                 f"DEM energy grew by {excess:.3g} J without input (t={self.time:.4g} s, dt={self.dt:.3g} s, "
                 f"{self._stiffness_text}); reduce dt (dt_critical={self.dt_critical:.3g} s) or the stiffness")
