@@ -531,6 +531,27 @@ def stack_format(path, shape=None):
         "(.mhd), HDF5 (.h5), NetCDF (.nc) and NumPy (.npy)")
 
 
+class _AsBool:
+    """Lazy view of a 0/1 integer stack (NetCDF-style bool) as bool, slab by slab."""
+
+    def __init__(self, data):
+        self.data, self.shape, self.ndim, self.dtype = data, tuple(data.shape), 3, np.dtype(bool)
+
+    def __getitem__(self, key):
+        a = self.data[key]
+        return np.asarray(getattr(a, "values", a)) != 0
+
+
+def _as_bool_if_flagged(op):
+    """The data of an opened stack, as bool where the file says it is bool (internal)."""
+    data = op.data
+    if op.is_bool and np.dtype(data.dtype).kind in "iu":
+        if isinstance(data, np.ndarray) and data.dtype.itemsize == 1:
+            return data.view(bool)
+        return _AsBool(data)
+    return data
+
+
 class _Opened:
     """What a format reader found: data plus metadata (internal)."""
 
@@ -968,7 +989,7 @@ def _clean_read_attrs(attrs):
     return out
 
 
-def _open_hdf5(path, dataset, default_dataset, mmap=True):
+def _open_hdf5(path, dataset, default_dataset, mmap=True, lazy=False):
     import h5py
 
     src = str(path)
@@ -976,13 +997,17 @@ def _open_hdf5(path, dataset, default_dataset, mmap=True):
         f = h5py.File(src, "r")
     except OSError as exc:
         raise InputError(f"{src}: not a readable HDF5 file ({exc})") from None
+    keep_open = False
     try:
-        return _read_hdf5_dataset(f, src, dataset, default_dataset, mmap)
+        op = _read_hdf5_dataset(f, src, dataset, default_dataset, mmap, lazy)
+        keep_open = isinstance(op.data, h5py.Dataset)  # lazy: slabs are read on demand
+        return op
     finally:
-        f.close()
+        if not keep_open:
+            f.close()
 
 
-def _read_hdf5_dataset(f, src, dataset, default_dataset, mmap):
+def _read_hdf5_dataset(f, src, dataset, default_dataset, mmap, lazy):
     import h5py
 
     names = []
@@ -1014,6 +1039,8 @@ def _read_hdf5_dataset(f, src, dataset, default_dataset, mmap):
         offset = ds.id.get_offset()
         if offset is not None:
             data = np.memmap(src, dtype=ds.dtype, mode="r", shape=shape3, offset=offset)
+    if data is None and lazy and ds.ndim == 3:
+        data = ds
     if data is None:
         data = ds[()].reshape(shape3) if ds.size else np.empty(shape3, ds.dtype)
     return _Opened(data, voxel_size=vs, vs_source=vsrc, name=name.split("/")[-1], dataset=name,
@@ -1156,7 +1183,7 @@ def _open_any(path, *, shape=None, dtype=None, byte_order="little", dataset=None
     elif fmt == "mhd":
         op = _open_mhd(path)
     elif fmt == "hdf5":
-        op = _open_hdf5(path, dataset, default_dataset, mmap=mmap)
+        op = _open_hdf5(path, dataset, default_dataset, mmap=mmap, lazy=lazy)
     elif fmt == "netcdf":
         op = _open_netcdf(path, dataset, default_dataset)
     else:
@@ -1260,10 +1287,9 @@ def read_stack(path, *, voxel_size=None, shape=None, dtype=None, byte_order="lit
     vs_user = normalise_voxel_size(voxel_size)
     op = _open_any(path, shape=shape, dtype=dtype, byte_order=byte_order, dataset=dataset,
                    default_dataset=default_dataset)
-    data = op.data
-    if op.is_bool and np.dtype(data.dtype).kind in "iu":
-        data = data.view(bool) if (isinstance(data, np.ndarray) and data.dtype.itemsize == 1) \
-            else data.astype(bool)
+    data = _as_bool_if_flagged(op)
+    if isinstance(data, _AsBool):
+        data = data[:]
     dt = np.dtype(data.dtype)
     if dt.kind == "f" and dt.itemsize == 2:
         data = np.asarray(data, dtype=np.float32)  # numba has no float16

@@ -292,6 +292,23 @@ def test_stack_statistics_slabs_match_numpy(monkeypatch):
     assert sf["std"] == pytest.approx(f.std(), rel=1e-9)
 
 
+def test_info_scans_compressed_hdf5_lazily(tmp_path, monkeypatch, capsys):
+    import h5py
+
+    lab = np.zeros((40, 30, 30), np.int32)  # 144 kB: gzip-compressed by write_hdf5
+    lab[:20] = 5
+    lab[:, :, :3] = -1
+    p = io.write_hdf5(tmp_path / "seg.h5", {"labels": lab, "pore": lab == 0}, voxel_size=1e-5)
+    op = io._open_any(p, dataset="labels", lazy=True)
+    assert isinstance(op.data, h5py.Dataset) and op.data.compression == "gzip"
+    monkeypatch.setattr(io, "SLAB_BYTES", 8 * 30 * 30 * 4)  # 5 slabs of 8 slices
+    s = io.stack_statistics(op.data)
+    assert s["porosity"] == pytest.approx(20 * 30 * 27 / (40 * 30 * 27))
+    assert main(["info", str(p), "--dataset", "pore"]) == 0
+    out = capsys.readouterr().out
+    assert "porosity:    0.5000  (16,200 pore / 32,400 sample voxels; sample = 'labels'" in out
+
+
 def test_info_cli_text_and_json(tmp_path, capsys):
     lab = np.zeros((4, 6, 8), np.int32)
     lab[:, :, 0] = -2

@@ -40,10 +40,7 @@ def summarise(path, args):
     vs_user = voxel_size_from_args(args)
     op = io._open_any(path, shape=args.shape, dtype=args.dtype, byte_order=args.byte_order,
                       dataset=args.dataset, lazy=True)
-    data = op.data
-    if op.is_bool and np.dtype(data.dtype).kind in "iu":
-        data = data.view(bool) if isinstance(data, np.ndarray) and data.dtype.itemsize == 1 \
-            else data.astype(bool)
+    data = io._as_bool_if_flagged(op)
     info = {"source": op.source, "format": op.format, "shape": [int(n) for n in data.shape],
             "dtype": str(np.dtype(data.dtype).newbyteorder("=") if np.dtype(data.dtype).itemsize > 1
                          else np.dtype(data.dtype)),
@@ -78,7 +75,7 @@ def _sample_from_sibling(path, op, pore, info):
         name = group + cand
         if name not in names or name == op.dataset:
             continue
-        other = io._open_any(path, dataset=name)
+        other = io._open_any(path, dataset=name, lazy=True)
         if tuple(other.data.shape) != tuple(pore.shape):
             continue
         n_sample = n_pore = 0
