@@ -78,6 +78,12 @@ def _proc_status_kb(field):
     return None
 
 
+def _cpu_seconds():
+    """User + system CPU time of this process (all threads), s."""
+    t = os.times()
+    return t.user + t.system
+
+
 def _reset_peak_rss():
     """Reset the peak-RSS high-water mark (Linux >= 4.0); False if not possible."""
     try:
@@ -147,10 +153,13 @@ def worker(case, precision, n, steps, reps, warm, stream_mbytes=400.0):
     tracemalloc.stop()
     s.step(warm)
     times = []
+    c0, w0 = _cpu_seconds(), time.perf_counter()
     for _ in range(reps):
         t0 = time.perf_counter()
         s.step(steps)
         times.append(time.perf_counter() - t0)
+    # share of the threads' wall time that this process actually ran (1.0 = had its cores)
+    rec["cpu_share"] = (_cpu_seconds() - c0) / ((time.perf_counter() - w0) * numba.get_num_threads())
     hwm = _proc_status_kb("VmHWM")
     rec["peak_rss_B"] = hwm
     rec["peak_rss_delta_B"] = (hwm - rss0) if (hwm_ok and hwm is not None and rss0 is not None) else None
@@ -285,9 +294,9 @@ def build_report(meta, bw, cases, peer):
     L.append("## lbdem Solver (TRT, tau = 1, periodic, Guo body force)")
     L.append("")
     L.append("| case | precision | porosity | fluid nodes | setup s | ms/step | MLUPS | bytes/update | "
-             "copy GB/s (same process) | best GB/s (same process) | roofline MLUPS | roofline fraction | fraction of copy | nbytes/fluid B | tracemalloc peak/fluid B | "
+             "CPU share | copy GB/s (same process) | best GB/s (same process) | roofline MLUPS | roofline fraction | fraction of copy | nbytes/fluid B | tracemalloc peak/fluid B | "
              "peak RSS delta/fluid B |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     summ = {}
     for key, c in cases.items():
         if "error" in c:
@@ -297,22 +306,22 @@ def build_report(meta, bw, cases, peer):
         nf = c["n_fluid"]
         rss = "n/a" if c.get("peak_rss_delta_B") is None else f"{c['peak_rss_delta_B'] / nf:.0f}"
         L.append(f"| {key[0]} | {key[1]} | {c['porosity']:.4f} | {nf} | {c['setup_s']:.2f} | "
-                 f"{c['s_per_step'] * 1e3:.2f} | {c['mlups']:.1f} | {bpu:.0f} | {c['copy_Bps'] / 1e9:.1f} | "
+                 f"{c['s_per_step'] * 1e3:.2f} | {c['mlups']:.1f} | {bpu:.0f} | {c['cpu_share']:.2f} | {c['copy_Bps'] / 1e9:.1f} | "
                  f"{c['best_Bps'] / 1e9:.1f} | {c['roof_mlups']:.1f} | "
                  f"{c['roof_frac']:.2f} | {c['copy_frac']:.2f} | {c['nbytes'] / nf:.0f} | "
                  f"{c['tracemalloc_peak_B'] / nf:.0f} | {rss} |")
     L.append("")
     if peer.get("records"):
-        L.append("## lbmpy (plain C target, OpenMP, periodic 128^3 box, MLUPS over all N^3 cells)")
+        L.append(f"## lbmpy (plain C target, OpenMP, periodic {meta['n']}^3 box, MLUPS over all N^3 cells)")
         L.append("")
-        L.append("| what | precision | MLUPS | ms/step | codegen + compile s | roofline fraction (2 x 19 values/update) |")
-        L.append("|---|---|---|---|---|---|")
+        L.append("| what | precision | MLUPS | ms/step | codegen + compile s | CPU share | roofline fraction (2 x 19 values/update) |")
+        L.append("|---|---|---|---|---|---|---|")
         for r in peer["records"]:
             if "error" in r:
-                L.append(f"| {r.get('what')} | {r.get('dtype')} | error: {r['error']} | | | |")
+                L.append(f"| {r.get('what')} | {r.get('dtype')} | error: {r['error']} | | | | |")
             else:
                 L.append(f"| {r['what']} | {r['dtype']} | {r['mlups']:.1f} | {r['s_per_step'] * 1e3:.2f} | "
-                         f"{r['codegen_s']:.1f} | {r['roof_frac']:.2f} |")
+                         f"{r['codegen_s']:.1f} | {r.get('cpu_share', float('nan')):.2f} | {r['roof_frac']:.2f} |")
         L.append("")
     elif peer.get("error"):
         L.append(f"lbmpy: not measured ({peer['error']}).")
@@ -370,7 +379,9 @@ def build_report(meta, bw, cases, peer):
              "MLUPS x bytes_per_update (the solver's own count for its layout) / best bandwidth measured in the "
              "same process (copy, non-temporal memcpy or in-place update; write-allocate traffic not counted). "
              "lbmpy's fraction uses the ordinary-store copy measured around its run (A-B layout, ordinary stores). "
-             "Timings on a shared 2-core machine move with the other jobs' load; ratios are from the same run.")
+             "Timings on a shared 2-core machine move with the other jobs' load; ratios are from the same run. "
+             "'CPU share' = CPU time of the case's process during its timed steps / (wall time x threads): "
+             "well below 1 the case did not have its cores to itself (idle threads that spin count as busy).")
     return "\n".join(L) + "\n", summ
 
 
@@ -461,7 +472,8 @@ def main(argv=None):
             cases[key] = recs[0]
             continue
         c = dict(ok[0])
-        for fld in ("mlups", "s_per_step", "setup_s", "roof_mlups", "roof_frac", "copy_frac", "copy_Bps", "best_Bps"):
+        for fld in ("mlups", "s_per_step", "setup_s", "roof_mlups", "roof_frac", "copy_frac", "copy_Bps", "best_Bps",
+                    "cpu_share"):
             c[fld] = _median([r[fld] for r in ok])
         cases[key] = c
     if peer_runs:
@@ -477,6 +489,7 @@ def main(argv=None):
                 r["mlups"] = _median([x["mlups"] for x in ok])
                 r["s_per_step"] = _median([x["s_per_step"] for x in ok])
                 r["roof_frac"] = _median([x["roof_frac"] for x in ok])
+                r["cpu_share"] = _median([x.get("cpu_share") for x in ok])
             else:
                 r = next(x for x in peer_runs[0] if x.get("what") == what and x.get("dtype") == dt)
             peer["records"].append(r)

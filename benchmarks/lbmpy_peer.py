@@ -34,6 +34,11 @@ import time
 import numpy as np
 
 
+def _cpu():
+    t = __import__("os").times()
+    return t.user + t.system
+
+
 def _cfg(dtype, threads):
     from pystencils import CreateKernelConfig, Target
 
@@ -75,14 +80,16 @@ def kernel_bench(n, steps, reps, dtype, threads):
         k(src=src, dst=dst)
         src, dst = dst, src
     times = []
+    c0, w0 = _cpu(), time.perf_counter()
     for _ in range(reps):
         t0 = time.perf_counter()
         for _ in range(steps):
             k(src=src, dst=dst)
             src, dst = dst, src
         times.append((time.perf_counter() - t0) / steps)
+    share = (_cpu() - c0) / ((time.perf_counter() - w0) * threads)
     chk = float(np.sum(src[1:-1, 1:-1, 1:-1, :], dtype=np.float64)) / n**3  # mass per cell, must stay 1
-    return times, tgen, chk
+    return times, tgen, share, chk
 
 
 def step_bench(n, steps, reps, dtype, threads, guo=False):
@@ -96,8 +103,10 @@ def step_bench(n, steps, reps, dtype, threads, guo=False):
                                 config=_cfg(dtype, threads))
     tgen = time.perf_counter() - t0
     step.run(4)
+    c0, w0 = _cpu(), time.perf_counter()
     times = [1.0 / (step.benchmark_run(steps) * 1e6 / n**3) for _ in range(reps)]
-    return times, tgen
+    share = (_cpu() - c0) / ((time.perf_counter() - w0) * threads)
+    return times, tgen, share
 
 
 def main(argv=None):
@@ -126,9 +135,9 @@ def main(argv=None):
                 times, tgen = r[0], r[1]
                 med = statistics.median(times)
                 rec.update(s_per_step=med, mlups=a.n**3 / med * 1e-6,
-                           mlups_all=[a.n**3 / t * 1e-6 for t in times], codegen_s=tgen)
-                if len(r) > 2:
-                    rec["mass_per_cell"] = r[2]
+                           mlups_all=[a.n**3 / t * 1e-6 for t in times], codegen_s=tgen, cpu_share=r[2])
+                if len(r) > 3:
+                    rec["mass_per_cell"] = r[3]
             except Exception as e:  # noqa: BLE001 - report and go on with the other configurations
                 rec["error"] = f"{type(e).__name__}: {e}"[:300]
             print(json.dumps(rec), flush=True)
