@@ -815,8 +815,7 @@ def _raw_dtype(dtype, byte_order, src):
         raise InputError(f"--dtype {dtype!r} is not a numpy element type (e.g. uint8, uint16, "
                          "int16, float32)") from None
     want = "<" if byte_order == "little" else ">"
-    if dt.itemsize > 1 and dt.byteorder in "<>" and dt.byteorder != want and isinstance(dtype, str) \
-            and dtype[:1] in "<>":
+    if dt.itemsize > 1 and isinstance(dtype, str) and dtype[:1] in "<>" and dtype[:1] != want:
         raise InputError(f"--dtype {dtype!r} contradicts --byte-order {byte_order}")
     return dt.newbyteorder(want) if dt.itemsize > 1 else dt
 
@@ -839,7 +838,7 @@ def _memmap_raw(file, shape, dt, offset, src):
         if actual % n == 0 and actual // n in (1, 2, 4, 8):
             hint = f"; {actual // n} bytes per voxel would fit: check --dtype"
         raise InputError(f"{src}: RAW size mismatch: shape {shape} x {dt.name} ({dt.itemsize} "
-                         f"bytes) needs {expected} bytes, the file has {actual}{hint}")
+                         f"B/voxel) needs {expected} bytes, the file has {actual}{hint}")
     return np.memmap(file, dtype=dt, mode="r", shape=shape, offset=offset)
 
 
@@ -1439,7 +1438,7 @@ def stack_statistics(data, kind="auto", source="image"):
             positive = vals[vals > 0]
             if ilo < 0 or (zero and len(vals) <= 2):
                 kind = "labels"
-            elif zero >= 0.05 * n and positive.size >= 0.5 * positive.max():
+            elif zero >= 0.05 * n and positive.size and positive.size >= 0.5 * positive.max():
                 kind = "labels"
     out["kind"] = kind
     if kind == "grey":
