@@ -57,6 +57,10 @@ def summarise(path, args):
         info["voxel_size"] = None
         info["voxel_size_source"] = str(exc).split(": ", 1)[-1]
     info.update(io.stack_statistics(data, kind=args.kind, source=op.source))
+    md = dict(op.attrs.get("metadata") or {})
+    md.update({k: v for k, v in op.attrs.items() if k != "metadata"})
+    if md:
+        info["metadata"] = md
     if info["kind"] == "pore-mask" and op.format in ("hdf5", "netcdf"):
         _sample_from_sibling(path, op, data, info)
     return info
@@ -128,6 +132,10 @@ def _print_text(info):
                                   f"{info['n_sample']:,} sample voxels{excl})"))
     if "n_labels" in info:
         lines.append(("labels", f"{info['n_labels']:,} distinct grain labels (max {info['max_label']})"))
+    if info.get("metadata"):
+        keys = list(info["metadata"])
+        more = f", ... ({len(keys)} in all; --json shows them)" if len(keys) > 8 else ""
+        lines.append(("metadata", ", ".join(keys[:8]) + more))
     if "note" in info:
         lines.append(("note", info["note"]))
     w = max(len(k) for k, _ in lines) + 1
