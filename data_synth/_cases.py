@@ -63,7 +63,7 @@ CASES = {
         "sand-250", d_mean=250e-6, sigma_ln=0.20,
         description="angular, elongated sand-like grains, mean equivalent diameter 250 um"),
     "sand-300": SandCase(
-        "sand-300", d_mean=300e-6, sigma_ln=0.28, elongation=(1.3, 1.9),
+        "sand-300", d_mean=300e-6, sigma_ln=0.28, elongation=(1.3, 1.9), voxels_per_d=24.0,
         description="angular, elongated sand-like grains, mean equivalent diameter 300 um, wider spread"),
 }
 

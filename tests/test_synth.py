@@ -207,3 +207,90 @@ def test_cli_writes_stack_and_truth(tmp_path):
                  "--cnr", "10"]) == 0
     assert (out / "stack.tif").read_bytes() == (out2 / "stack.tif").read_bytes()
     assert (out / "truth.nc").read_bytes() == (out2 / "truth.nc").read_bytes()
+
+
+# ---------------------------------------------------------------------------
+# sand
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sand():
+    return data_synth.make_case("sand-250", seed=1, size=64)
+
+
+@pytest.mark.parametrize("target", [0.36, 0.44])
+def test_sand_meets_target_porosity(target):
+    stack, truth = data_synth.make_case("sand-300", seed=2, size=48, porosity=target)
+    lab = truth["labels"].values
+    por = np.mean(lab == 0)
+    assert abs(por - target) < 0.01
+    assert truth.attrs["porosity"] == pytest.approx(por, abs=1e-12)
+    assert truth.attrs["target_porosity"] == target
+
+
+def test_sand_default_porosity_and_grains(sand):
+    from scipy import ndimage
+
+    stack, truth = sand
+    lab = truth["labels"].values
+    assert lab.shape == (64, 64, 64) and lab.min() == 0  # cube: no wall, no outside
+    assert abs(truth.attrs["porosity"] - 0.40) < 0.01
+    assert 0.35 <= truth.attrs["porosity"] <= 0.45
+    n = truth.sizes["grain"]
+    assert set(np.unique(lab)) == set(range(n + 1))
+    # grains do not overlap and each is one body: every label is one connected
+    # component (26-connectivity) in the cube
+    comp, ncomp = ndimage.label(lab > 0, structure=np.ones((3, 3, 3)))
+    sl = ndimage.find_objects(lab)
+    for k, s in enumerate(sl, start=1):
+        _, nk = ndimage.label(lab[s] == k, structure=np.ones((3, 3, 3)))
+        assert nk == 1
+    # grains touch (a realistic bed): fewer connected solid clusters than grains
+    assert ncomp < 0.5 * n
+    # sizes: mean equivalent diameter ~250 um, >= 12 voxels per diameter, elongated
+    deq = truth["equivalent_diameter"].values
+    dx = truth.attrs["voxel_size"][0]
+    assert abs(deq.mean() / 250e-6 - 1) < 0.10
+    assert deq.min() / dx >= 12
+    assert 0.1 < deq.std() / deq.mean() < 0.35
+    assert truth["aspect_ratio"].values.mean() > 1.2
+    assert truth.attrs["grains_not_whole"] == 0
+
+
+def test_sand_grain_table_matches_voxels(sand):
+    from data_synth._grains import quaternion_to_rotation
+
+    stack, truth = sand
+    lab = truth["labels"].values
+    n = truth.sizes["grain"]
+    dx = truth.attrs["voxel_size"][0]
+    cnt = np.bincount(lab.ravel(), minlength=n + 1)[1:]
+    assert np.allclose(cnt * dx**3, truth["volume_in_image"].values)
+    whole = np.isclose(truth["volume_in_image"].values, truth["volume"].values, rtol=1e-9, atol=0)
+    assert whole.sum() > 5
+    zz, yy, xx = np.nonzero(lab)
+    ids = lab[zz, yy, xx]
+    pts = np.stack([(xx + 0.5) * dx, (yy + 0.5) * dx, (zz + 0.5) * dx], -1)
+    c = np.stack([np.bincount(ids, pts[:, a], minlength=n + 1)[1:] for a in range(3)], -1)
+    c /= np.maximum(cnt, 1)[:, None]
+    assert np.allclose(c[whole], truth["centre"].values[whole], atol=1e-3 * dx)
+    # orientation: body x axis (smallest moment of inertia) = the grain's long axis
+    k = int(np.flatnonzero(whole)[np.argmax(truth["aspect_ratio"].values[whole])])
+    p = pts[ids == k + 1] - c[k]
+    evals, evecs = np.linalg.eigh(p.T @ p)
+    R = quaternion_to_rotation(truth["orientation"].values[k])
+    assert abs(np.dot(R[:, 0], evecs[:, 2])) > 0.999
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_sand_determinism_and_errors(sand):
+    from lbdem.errors import ParameterError
+
+    stack, truth = sand
+    s2, t2 = data_synth.make_case("sand-250", seed=1, size=64)
+    assert stack.values.tobytes() == s2.values.tobytes()
+    assert truth["labels"].values.tobytes() == t2["labels"].values.tobytes()
+    assert np.array_equal(truth["centre"].values, t2["centre"].values)
+    with pytest.raises(ParameterError, match="porosity"):
+        data_synth.make_case("sand-250", size=32, porosity=0.9)
