@@ -270,15 +270,15 @@ def main(argv=None):
     def log(msg):
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
-    if "sc" in parts:
-        for L in Ls:
-            for c in cs:
-                r = sc_row(L, c)
-                rep.sc.append(r)
-                rep.write()
-                log(f"SC L={L} c={c}: " + (f"k={r['k_lu']:.5g} err={r['err']:+.2f}% steps={r.get('steps')} "
-                                           f"{r['total_s']:.1f}s" if "k_lu" in r else r["error_msg"]))
-    if "tau" in parts:
+    def do_sc(L):
+        for c in cs:
+            r = sc_row(L, c)
+            rep.sc.append(r)
+            rep.write()
+            log(f"SC L={L} c={c}: " + (f"k={r['k_lu']:.5g} err={r['err']:+.2f}% steps={r.get('steps')} "
+                                       f"{r['total_s']:.1f}s" if "k_lu" in r else r["error_msg"]))
+
+    def do_tau():
         for coll in ("trt", "bgk"):
             for tau in (0.6, 1.0, 1.5):
                 r = sc_row(32, 0.216, coll, tau)
@@ -286,7 +286,8 @@ def main(argv=None):
                 rep.write()
                 log(f"tau {coll} {tau}: " + (f"k={r['k_lu']:.6g} steps={r.get('steps')} {r['total_s']:.1f}s"
                                              if "k_lu" in r else r["error_msg"]))
-    if "pack" in parts:
+
+    def do_pack():
         for d in [float(x) for x in a.pack_d.split(",")]:
             n = int(round(3 * d))  # the same physical cube (6 radii) at every resolution
             pore, eps = geometry.finney_cube(n, d, mirror=True)
@@ -302,6 +303,19 @@ def main(argv=None):
             rep.write()
             log(f"pack d={d}: " + (f"k={row['k_lu']:.5g} k/kKC={row['k_lu'] / row['k_kc']:.3f} "
                                    f"steps={row.get('steps')} {row['total_s']:.1f}s" if "k_lu" in row else row["error_msg"]))
+
+    # cheapest first, so that an interrupted run has the most rows: the smallest SC
+    # cells, the tau study, the packs, then the larger SC cells
+    Ls = sorted(Ls)
+    if "sc" in parts and Ls:
+        do_sc(Ls[0])
+    if "tau" in parts:
+        do_tau()
+    if "pack" in parts:
+        do_pack()
+    if "sc" in parts:
+        for L in Ls[1:]:
+            do_sc(L)
     print(rep.text())
     return 0
 
