@@ -48,6 +48,18 @@ class SandCase:
     description: str = ""
 
 
+@dataclasses.dataclass(frozen=True)
+class FinneyCase:
+    """A cube cut from Finney's measured random dense packing (no container)."""
+
+    name: str
+    d: float = 1e-3  # sphere diameter, m
+    voxels_per_d: float = 16.0
+    default_size: int = 128
+    kind: str = "finney"
+    description: str = ""
+
+
 CASES = {
     "sphere-bed-A": SphereBedCase(
         "sphere-bed-A", d=2e-3, voxels_per_d=16.0, window_d=10.0,
@@ -65,6 +77,9 @@ CASES = {
     "sand-300": SandCase(
         "sand-300", d_mean=300e-6, sigma_ln=0.28, elongation=(1.3, 1.9), voxels_per_d=24.0,
         description="angular, elongated sand-like grains, mean equivalent diameter 300 um, wider spread"),
+    "finney": FinneyCase(
+        "finney", description="cube from the centre of Finney's measured random dense packing of "
+                              "equal spheres (d = 1 mm), no container"),
 }
 
 
@@ -130,13 +145,14 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
     ----------
     name : str
         One of :data:`CASES`: ``sphere-bed-A``, ``sphere-bed-B``, ``sphere-bed-C``,
-        ``sand-250``, ``sand-300``.
+        ``sand-250``, ``sand-300``, ``finney`` (a cube of Finney's measured packing,
+        d = 1 mm at 16 voxels per d, no container).
     seed : int
         Random seed; the same seed gives the same bytes.
     size : int, optional
         Sphere beds: image voxels along x and y (the container's outer diameter plus
         4 voxels fills it; the voxel size follows, the window height in mm is kept).
-        Sand: voxels per side of the cube (voxel size fixed by the case).
+        Sand, finney: voxels per side of the cube (voxel size fixed by the case).
     porosity : float, optional
         Sand only: target porosity (default 0.40), met within one voxel.
     scan : dict, optional
@@ -215,6 +231,37 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
         }
         geo.update(info)
         del inside
+    elif isinstance(case, FinneyCase):
+        if porosity is not None:
+            raise ParameterError("porosity: the finney case is a measured packing; "
+                                 "--porosity applies to the sand cases only")
+        from ._spheres import finney_cube
+
+        side = case.default_size if size is None else int(size)
+        if side < 16:
+            raise ParameterError(f"size = {side}: the finney cube needs at least 16 voxels per side")
+        dx = case.d / case.voxels_per_d
+        prog.update(1, stage="voxelise")
+        labels, sph, info = finney_cube(d=case.d, voxel_size=dx, side=side)
+        n = len(sph["radius"])
+        grains = {
+            "centre": sph["centre"], "radius": sph["radius"],
+            "volume": (4 / 3) * np.pi * sph["radius"] ** 3,
+            "volume_in_image": sph["volume_in_image"],
+            "orientation": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        }
+        axis, edge = None, None
+        por = float(np.count_nonzero(labels == 0) / labels.size)
+        geo = {
+            "container_kind": "none",
+            "container_centre_xy": (side * dx / 2, side * dx / 2),
+            "container_inner_radius": float("nan"),
+            "container_wall_thickness": 0.0,
+            "sphere_diameter": case.d,
+            "voxels_per_diameter": case.voxels_per_d,
+            "subvolume": "cube from the centre of the measured packing",
+        }
+        geo.update(info)
     else:
         from ._sand import sand_pack
 
@@ -285,5 +332,5 @@ def write_case(name, out_dir, *, seed=0, size=None, porosity=None, scan=None, pr
     stack, truth = make_case(name, seed=seed, size=size, porosity=porosity, scan=scan, progress=progress)
     meta = {k: (list(v) if isinstance(v, tuple) else v) for k, v in stack.attrs.items()}
     sp = write_tiff(out / "stack.tif", stack.values, stack.attrs["voxel_size"], metadata=meta)
-    tp = write_netcdf(truth, out / "truth.nc")
+    tp = write_netcdf(truth, out / "truth.nc", compress=True)
     return sp, tp

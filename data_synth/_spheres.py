@@ -51,6 +51,87 @@ def _rasterise_spheres(labels, centres, radii, vs):
                         labels[iz, iy, ix] = k + 1
 
 
+@njit(cache=True)
+def _rasterise_spheres_nearest(labels, centres, radii, vs):
+    """Serial rasterisation for spheres that may overlap slightly (measured packings).
+
+    A voxel inside several spheres goes to the one of smallest power distance
+    ``|x - c|^2 - r^2`` (nearest centre for equal radii): deterministic.
+    """
+    nz, ny, nx = labels.shape
+    dz, dy, dx = vs[0], vs[1], vs[2]
+    for k in range(centres.shape[0]):
+        cx, cy, cz = centres[k, 0], centres[k, 1], centres[k, 2]
+        r = radii[k]
+        r2 = r * r
+        z0 = max(int(np.floor((cz - r) / dz - 0.5)), 0)
+        z1 = min(int(np.ceil((cz + r) / dz - 0.5)), nz - 1)
+        y0 = max(int(np.floor((cy - r) / dy - 0.5)), 0)
+        y1 = min(int(np.ceil((cy + r) / dy - 0.5)), ny - 1)
+        x0 = max(int(np.floor((cx - r) / dx - 0.5)), 0)
+        x1 = min(int(np.ceil((cx + r) / dx - 0.5)), nx - 1)
+        for iz in range(z0, z1 + 1):
+            pz = (iz + 0.5) * dz
+            for iy in range(y0, y1 + 1):
+                py = (iy + 0.5) * dy
+                for ix in range(x0, x1 + 1):
+                    px = (ix + 0.5) * dx
+                    p = (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2 - r2
+                    if p >= 0:
+                        continue
+                    j = labels[iz, iy, ix] - 1
+                    if j < 0:
+                        labels[iz, iy, ix] = k + 1
+                    else:
+                        q = ((px - centres[j, 0]) ** 2 + (py - centres[j, 1]) ** 2
+                             + (pz - centres[j, 2]) ** 2 - radii[j] ** 2)
+                        if p < q:
+                            labels[iz, iy, ix] = k + 1
+
+
+def finney_cube(*, d, voxel_size, side):
+    """Voxelise a cube of Finney's packing centred on the packing's centre.
+
+    Returns labels (side^3 int32; 0 pore, 1..N spheres), spheres dict (centre in
+    the image frame, radius, volume_in_image) and info.
+    """
+    from lbdem.errors import ParameterError
+
+    from ._finney import finney_centres
+
+    r = d / 2
+    c = finney_centres()
+    c = c - 0.5 * (c.max(0) + c.min(0))
+    half = side * voxel_size / 2
+    ball = 0.5 * float(np.min(c.max(0) - c.min(0))) * r  # radius of the measured ball
+    if np.sqrt(3) * half > ball - r:
+        smax = int(2 * (ball - r) / np.sqrt(3) / voxel_size)
+        raise ParameterError(f"size = {side}: a cube of Finney's packing fits in its measured ball "
+                             f"only up to {smax} voxels per side at {d / voxel_size:g} voxels per d")
+    centres = c * r + half
+    inside = np.all((centres + r > 0) & (centres - r < 2 * half), axis=1)
+    centres = centres[inside]
+    order = np.lexsort((centres[:, 0], centres[:, 1], centres[:, 2]))
+    centres = np.ascontiguousarray(centres[order])
+    labels = np.zeros((side,) * 3, np.int32)
+    radii = np.full(len(centres), r)
+    _rasterise_spheres_nearest(labels, centres, radii, np.array([voxel_size] * 3))
+    cnt = np.bincount(labels.ravel(), minlength=len(centres) + 1)[1:]
+    keep = cnt > 0
+    if not np.all(keep):
+        remap = np.zeros(len(centres) + 1, np.int32)
+        remap[1:][keep] = np.arange(1, keep.sum() + 1)
+        labels = remap[labels]
+        centres, radii, cnt = centres[keep], radii[keep], cnt[keep]
+    from scipy.spatial import cKDTree
+
+    dmin = cKDTree(centres).query(centres, k=2)[0][:, 1].min() if len(centres) > 1 else np.inf
+    info = {"packing_method": "Finney (1970) measured random dense packing of ball bearings",
+            "finney_min_centre_distance_over_d": float(dmin / d),
+            "overlap_rule": "voxels in two spheres (measurement error, < 2 % of d) go to the nearer centre"}
+    return labels, {"centre": centres, "radius": radii, "volume_in_image": cnt * voxel_size**3}, info
+
+
 def sphere_bed(*, d, D, wall, voxel_size, side, window, below, above, rng):
     """Pack a sphere bed and voxelise a z-window of it.
 

@@ -169,6 +169,17 @@ def test_finney_centres():
     assert d[:, 1].min() > 1.9
 
 
+def test_finney_case_porosity_matches_reference_cubes():
+    # validation.md section 2: Finney cubes at d = 16 voxels, 48^3 -> porosity 0.366,
+    # 64^3 -> 0.355 (measured by two independent codes)
+    for size, ref in ((48, 0.366), (64, 0.355)):
+        stack, truth = data_synth.make_case("finney", size=size, scan={"cnr": np.inf})
+        assert truth.attrs["porosity"] == pytest.approx(ref, abs=0.003)
+        assert truth.attrs["voxels_per_diameter"] == 16
+        lab = truth["labels"].values
+        assert lab.min() == 0 and lab.max() == truth.sizes["grain"]
+
+
 # ---------------------------------------------------------------------------
 # CLI and files
 # ---------------------------------------------------------------------------

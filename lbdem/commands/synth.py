@@ -10,7 +10,7 @@ DESCRIPTION = (
     "DIR/truth.nc (labels, pore image, grain table, all settings)."
 )
 
-_CASES = ["sphere-bed-A", "sphere-bed-B", "sphere-bed-C", "sand-250", "sand-300"]
+_CASES = ["sphere-bed-A", "sphere-bed-B", "sphere-bed-C", "sand-250", "sand-300", "finney"]
 
 
 def add_arguments(parser):
