@@ -47,7 +47,8 @@ Method
 ``/grains/grain_id``        (N,) int32, the label of each grain
 ``/grains/volume``          (N,) m^3 (voxel count x voxel volume)
 ``/grains/equivalent_diameter``  (N,) m, diameter of the sphere of equal volume
-``/grains/surface_area``    (N,) m^2, marching-cubes area of the lightly smoothed mask
+``/grains/surface_area``    (N,) m^2, marching-cubes area of the mask smoothed by a
+                            0.75-voxel Gaussian (digital spheres of d = 16..24: +-1 %)
 ``/grains/sphericity``      (N,) pi^(1/3) (6 V)^(2/3) / A
 ``/grains/centroid``        (N, 3) lab (x, y, z), m
 ``/grains/moments``         (N, 3) principal moments of inertia per unit density,
@@ -76,6 +77,7 @@ import json
 import time
 
 import numpy as np
+from numba import njit
 
 from .errors import InputError, ParameterError
 from .io import normalise_voxel_size
@@ -363,35 +365,40 @@ def grain_table(labels, voxel_size, *, origin=(0.0, 0.0, 0.0), areas=True):
     nmax = int(lab.max()) if lab.size else 0
     if nmax < 1:
         raise InputError("the label image holds no grain")
-    flat = lab.ravel()
-    sel = flat > 0
-    ids_all = flat[sel].astype(np.int64)
     nz, ny, nx = lab.shape
-    count = np.bincount(ids_all, minlength=nmax + 1).astype(np.float64)
-    present = np.nonzero(count[1:] > 0)[0] + 1
-    # voxel centre coordinates (x, y, z) in m
-    zi, yi, xi = np.unravel_index(np.flatnonzero(sel), lab.shape)
-    coords = [(xi + 0.5) * vs[2] + origin[2], (yi + 0.5) * vs[1] + origin[1], (zi + 0.5) * vs[0] + origin[0]]
     n = nmax + 1
-    s1 = np.stack([np.bincount(ids_all, c, n) for c in coords], axis=1)
+    count = np.zeros(n)
+    s1 = np.zeros((n, 3))
+    s2 = np.zeros((n, 6))
+    mn = np.full((n, 3), np.iinfo(np.int64).max)
+    mx = np.full((n, 3), -1)
+    pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+    slab = max(1, 2_000_000 // max(ny * nx, 1))
+    for k0 in range(0, nz, slab):  # z-slabs bound the memory of the coordinate lists
+        sub = lab[k0:k0 + slab]
+        zi, yi, xi = np.nonzero(sub > 0)
+        if zi.size == 0:
+            continue
+        ids_s = sub[zi, yi, xi].astype(np.int64)
+        zi = zi + k0
+        # coordinates relative to the image centre (m): keeps S_ab - N c_a c_b accurate
+        coords = [(xi + 0.5 - nx / 2) * vs[2], (yi + 0.5 - ny / 2) * vs[1], (zi + 0.5 - nz / 2) * vs[0]]
+        count += np.bincount(ids_s, minlength=n)
+        for a in range(3):
+            s1[:, a] += np.bincount(ids_s, coords[a], n)
+        for j, (a, b) in enumerate(pairs):
+            s2[:, j] += np.bincount(ids_s, coords[a] * coords[b], n)
+        for a, idx in enumerate((zi, yi, xi)):
+            np.minimum.at(mn[:, a], ids_s, idx)
+            np.maximum.at(mx[:, a], ids_s, idx)
+    present = np.nonzero(count[1:] > 0)[0] + 1
     cnt = np.maximum(count, 1)[:, None]
-    cen = s1 / cnt
-    # second central moments: sum (x_a - c_a)(x_b - c_b) = S_ab - N c_a c_b
+    cen_rel = s1 / cnt
     S = np.zeros((n, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            v = np.bincount(ids_all, coords[a] * coords[b], n)
-            S[:, a, b] = S[:, b, a] = v - count * cen[:, a] * cen[:, b]
-    del coords
-    # bounding boxes
-    bbox = np.zeros((n, 6), np.int64)
-    for k, idx in enumerate((zi, yi, xi)):
-        mn = np.full(n, np.iinfo(np.int64).max)
-        mx = np.full(n, -1)
-        np.minimum.at(mn, ids_all, idx)
-        np.maximum.at(mx, ids_all, idx)
-        bbox[:, k] = mn
-        bbox[:, 3 + k] = mx + 1
+    for j, (a, b) in enumerate(pairs):
+        S[:, a, b] = S[:, b, a] = s2[:, j] - count * cen_rel[:, a] * cen_rel[:, b]
+    cen = cen_rel + np.array([origin[2] + nx / 2 * vs[2], origin[1] + ny / 2 * vs[1], origin[0] + nz / 2 * vs[0]])
+    bbox = np.concatenate([mn, mx + 1], axis=1)
     touches = ((bbox[:, :3] == 0) | (bbox[:, 3:] == np.array(lab.shape))).any(axis=1)
     dV = vs[0] * vs[1] * vs[2]
     # inertia per unit density: I = dV * (tr(S) 1 - S) + voxel self-inertia
@@ -446,7 +453,7 @@ def _surface_areas(lab, ids, bbox, vs):
         m = np.pad(sub, 1).astype(np.float32)
         if m.sum() < 2:
             continue
-        m = ndi.gaussian_filter(m, 0.5)
+        m = ndi.gaussian_filter(m, 0.75)
         try:
             verts, faces, _, _ = marching_cubes(m, 0.5, spacing=tuple(vs))
             out[i] = mesh_surface_area(verts, faces)
@@ -787,6 +794,111 @@ def _median_peak(dt, solid):
     return float(np.median(v)) * (1.0 if sub is dt else 1.0)
 
 
+@njit(cache=True)
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True)
+def _hmax_kernel(f, order, shape, h, parent, peakval, peakidx, alive):
+    ny, nx = shape[1], shape[2]
+    for t in range(order.size):
+        p = order[t]
+        fp = f[p]
+        parent[p] = p
+        peakval[p] = fp
+        peakidx[p] = p
+        alive[p] = True
+        z = p // (ny * nx)
+        y = (p // nx) % ny
+        x = p % nx
+        for dz in (-1, 0, 1):
+            zz = z + dz
+            if zz < 0 or zz >= shape[0]:
+                continue
+            for dy in (-1, 0, 1):
+                yy = y + dy
+                if yy < 0 or yy >= ny:
+                    continue
+                for dx in (-1, 0, 1):
+                    xx = x + dx
+                    if xx < 0 or xx >= nx or (dz == 0 and dy == 0 and dx == 0):
+                        continue
+                    q = (zz * ny + yy) * nx + xx
+                    if parent[q] < 0:
+                        continue
+                    rq = _find(parent, q)
+                    rp = _find(parent, p)
+                    if rq == rp:
+                        continue
+                    # elder rule: the component with the lower peak dies here
+                    if peakval[rq] >= peakval[rp]:
+                        hi, lo = rq, rp
+                    else:
+                        hi, lo = rp, rq
+                    if peakval[lo] - fp < h:
+                        alive[peakidx[lo]] = False
+                    parent[lo] = hi
+
+
+def h_maxima_markers(image, mask, h):
+    """Markers of the maxima of ``image`` (inside ``mask``) whose dynamics is >= ``h``.
+
+    Equivalent to the regional maxima of scikit-image's ``h_maxima`` (each marker is
+    the peak voxel of a maximum that rises at least ``h`` above the saddle to any
+    higher maximum; the highest maximum of each connected part always counts), but
+    computed with a union-find over the voxels sorted by value (elder rule), in about
+    20 bytes per voxel instead of ~80.
+
+    Returns
+    -------
+    int32 label image of single-voxel markers 1..M.
+    """
+    f = np.ascontiguousarray(image, dtype=np.float32).ravel()
+    idx = np.flatnonzero(np.ascontiguousarray(mask).ravel())
+    order = idx[np.argsort(-f[idx], kind="stable")]
+    del idx
+    parent = np.full(f.size, -1, np.int64 if f.size >= 2**31 else np.int32)
+    peakval = np.zeros(f.size, np.float32)
+    peakidx = np.zeros(f.size, parent.dtype)
+    alive = np.zeros(f.size, np.bool_)
+    _hmax_kernel(f, order.astype(parent.dtype), np.array(image.shape, np.int64), np.float32(h),
+                 parent, peakval, peakidx, alive)
+    del parent, peakval, peakidx, order
+    pk = np.flatnonzero(alive)
+    markers = np.zeros(f.size, np.int32)
+    markers[pk] = np.arange(1, pk.size + 1, dtype=np.int32)
+    return markers.reshape(image.shape)
+
+
+def _blockwise(fn, image, *, block=96, margin=24):
+    """Apply a local operator ``fn`` block by block (cores of ``block`` voxels, each
+    computed with ``margin`` voxels of context), to bound the memory of operators that
+    need many bytes per voxel (scikit-image's h-maxima: ~80 B/voxel).  Exact for
+    operators whose result at a voxel depends only on the image within ``margin``."""
+    shp = image.shape
+    if all(n <= block + 2 * margin for n in shp):
+        return fn(image)
+    out = None
+    starts = [range(0, n, block) for n in shp]
+    for z0 in starts[0]:  # a few dozen blocks
+        for y0 in starts[1]:
+            for x0 in starts[2]:
+                c0 = (z0, y0, x0)
+                c1 = tuple(min(a + block, n) for a, n in zip(c0, shp))
+                e0 = tuple(max(a - margin, 0) for a in c0)
+                e1 = tuple(min(b + margin, n) for b, n in zip(c1, shp))
+                res = fn(image[e0[0]:e1[0], e0[1]:e1[1], e0[2]:e1[2]])
+                if out is None:
+                    out = np.zeros(shp, res.dtype)
+                out[c0[0]:c1[0], c0[1]:c1[1], c0[2]:c1[2]] = res[
+                    c0[0] - e0[0]:c1[0] - e0[0], c0[1] - e0[1]:c1[1] - e0[1], c0[2] - e0[2]:c1[2] - e0[2]]
+    return out
+
+
 def split_grains(solid, dt=None, *, method="hmax", h=None, dt_sigma=0.5, opts=None):
     """Split a binary solid image into grains (marker-based watershed on the distance map).
 
@@ -820,17 +932,12 @@ def split_grains(solid, dt=None, *, method="hmax", h=None, dt_sigma=0.5, opts=No
         res = ps.filters.snow_partitioning(solid, dt=dt, sigma=dt_sigma)
         labels = res.regions.astype(np.int32)
     else:
-        from skimage.morphology import h_maxima
-
         dts = ndi.gaussian_filter(dt, dt_sigma) if dt_sigma > 0 else dt
         if h is None:
             h = max(1.0, 0.15 * _median_peak(dts, solid))
         if opts is not None:
             opts["h_used"] = float(h)
-        peaks = h_maxima(dts, h)
-        peaks &= solid
-        markers, _ = ndi.label(peaks, structure=np.ones((3, 3, 3)))
-        del peaks
+        markers = h_maxima_markers(dts, solid, h)
         labels = watershed(-dts, markers, mask=solid).astype(np.int32)
         del markers
     # relabel 1..N consecutively

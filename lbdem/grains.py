@@ -1,0 +1,516 @@
+"""Grain-shape library: per-grain level sets, surface nodes and mass properties.
+
+The DEM reads the library through :func:`read_library`; the layout of ``library.h5``
+is the contract.
+
+Public API
+----------
+build_library   segmentation (Dataset or ``seg.h5``) -> :class:`Library`
+write_library   Library -> ``library.h5``, atomically
+read_library    ``library.h5`` -> :class:`Library` (a list-like of :class:`Grain`)
+Grain           one grain: mask, sdf, origin, spacing, nodes, volume, centroid, ...
+Library         the grains plus voxel size, source and distributions
+
+Frames
+------
+Lab frame: (x, y, z) in m, image voxel [i, j, k] (z, y, x) centred at
+``image_origin + ((k + 0.5) dx, (j + 0.5) dy, (i + 0.5) dz)``.  Body frame: origin at
+the grain's centroid, axes along the principal axes of inertia in ascending moment
+order, right-handed.  ``orientation`` (w, x, y, z) rotates body to lab:
+``p_lab = centroid + R(orientation) @ p_body``; ``axes`` = R (columns = principal
+axes in lab coordinates).
+
+``library.h5`` layout (HDF5)
+----------------------------
+=================================  ====================================================
+``/`` attrs                        ``format`` = "lbdem-library-1", ``voxel_size``
+                                   (dz, dy, dx) m, ``source`` (the seg.h5 or stack),
+                                   ``n_grains``, ``nodes_per_grain``,
+                                   ``exclude_border`` (0/1), ``pad`` (voxels),
+                                   ``units`` = "m", ``sdf_definition``,
+                                   ``d10``, ``d50``, ``d90`` (volume-weighted
+                                   equivalent-diameter percentiles, m),
+                                   ``sphericity_median``
+``/grains/<id>/mask``              bool [z, y, x], the grain's voxels on a grid cropped
+                                   to its bounding box plus ``pad`` voxels
+``/grains/<id>/sdf``               float32 [z, y, x], m, same grid: signed distance to the
+                                   voxel surface, negative inside (``-(d_in - h/2)``
+                                   inside, ``d_out - h/2`` outside, d_in / d_out the
+                                   Euclidean distances to the nearest voxel of the
+                                   other phase, h = min spacing), so the zero level
+                                   is the voxel faces
+``/grains/<id>/origin``            (3,) lab (x, y, z) of the grid's first voxel centre, m
+``/grains/<id>/spacing``           (3,) (dz, dy, dx), m
+``/grains/<id>/nodes``             (N, 3) surface points in the body frame, m: the
+                                   marching-cubes zero level of ``sdf``, thinned to N
+                                   evenly spread points (farthest-point sampling)
+``/grains/<id>/volume``            m^3
+``/grains/<id>/centroid``          (3,) lab (x, y, z), m
+``/grains/<id>/moments``           (3,) principal moments of inertia per unit density,
+                                   ascending, m^5
+``/grains/<id>/orientation``       (4,) quaternion (w, x, y, z), body -> lab
+``/grains/<id>/axes``              (3, 3) the same rotation as a matrix
+``/grains/<id>`` attrs             ``id``, ``equivalent_diameter`` (m),
+                                   ``surface_area`` (m^2), ``sphericity``,
+                                   ``touches_border`` (0/1)
+``/distributions/grain_id``        (N,) ids in the order of the arrays below
+``/distributions/equivalent_diameter``  (N,) m
+``/distributions/volume``          (N,) m^3
+``/distributions/sphericity``      (N,)
+``/distributions/elongation``      (N,) b / a of the ellipsoid of equal moments
+                                   (a >= b >= c)
+``/distributions/flatness``        (N,) c / b
+``/distributions/size_d``          sorted diameters, m, and
+``/distributions/size_cdf``        cumulative volume fraction passing (sieve curve)
+=================================  ====================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from .errors import InputError, ParameterError
+
+FORMAT = "lbdem-library-1"
+SDF_DEFINITION = ("signed distance to the voxel surface, m, negative inside: -(d_in - h/2) inside, "
+                  "d_out - h/2 outside, h = min spacing; zero level at the voxel faces")
+
+
+@dataclass
+class Grain:
+    """One library grain (see the module docstring for frames and units).
+
+    Attributes
+    ----------
+    id : int
+        Label of the grain in the segmentation.
+    mask : (nz, ny, nx) bool
+        Grain voxels on its cropped lab-aligned grid.
+    sdf : (nz, ny, nx) float32
+        Signed distance, m, negative inside, on the same grid.
+    origin : (3,) float
+        Lab (x, y, z) of the grid's first voxel centre, m.
+    spacing : (3,) float
+        (dz, dy, dx), m.
+    nodes : (N, 3) float
+        Surface points in the body frame, m.
+    volume : float
+        m^3.
+    centroid : (3,) float
+        Lab (x, y, z), m.
+    moments : (3,) float
+        Principal moments of inertia per unit density, ascending, m^5.
+    orientation : (4,) float
+        Quaternion (w, x, y, z), body -> lab.
+    equivalent_diameter, surface_area, sphericity : float
+        m, m^2, dimensionless.
+    touches_border : bool
+        The grain is cut by the image border.
+
+    Notes
+    -----
+    ``grain["sdf"]`` works like ``grain.sdf`` (records read like HDF5 groups).
+    """
+
+    id: int
+    mask: np.ndarray
+    sdf: np.ndarray
+    origin: np.ndarray
+    spacing: np.ndarray
+    nodes: np.ndarray
+    volume: float
+    centroid: np.ndarray
+    moments: np.ndarray
+    orientation: np.ndarray
+    equivalent_diameter: float = float("nan")
+    surface_area: float = float("nan")
+    sphericity: float = float("nan")
+    touches_border: bool = False
+
+    def __getitem__(self, key):
+        try:
+            return getattr(self, key)
+        except AttributeError:
+            raise KeyError(key) from None
+
+    def keys(self):
+        return [f for f in self.__dataclass_fields__]
+
+    @property
+    def axes(self):
+        """(3, 3) body -> lab rotation matrix (columns = principal axes)."""
+        from .segment import quaternion_to_rotation
+
+        return quaternion_to_rotation(self.orientation)
+
+    def to_lab(self, points_body):
+        """Body-frame points (..., 3) -> lab (x, y, z), m."""
+        return np.asarray(points_body) @ self.axes.T + self.centroid
+
+    def to_body(self, points_lab):
+        """Lab points (..., 3) -> body frame, m."""
+        return (np.asarray(points_lab) - self.centroid) @ self.axes
+
+    def sdf_at(self, points_lab):
+        """Trilinear interpolation of ``sdf`` at lab points (..., 3), m (outside the grid:
+        the nearest grid value plus the distance to the grid)."""
+        from scipy.ndimage import map_coordinates
+
+        p = np.asarray(points_lab, float).reshape(-1, 3)
+        c = [(p[:, 2 - a] - self.origin[2 - a]) / self.spacing[a] for a in range(3)]  # z, y, x
+        v = map_coordinates(self.sdf.astype(np.float64), np.stack(c), order=1, mode="nearest")
+        out = np.zeros(len(p))
+        for a in range(3):
+            e = np.maximum(0, np.maximum(-c[a], c[a] - (self.sdf.shape[a] - 1))) * self.spacing[a]
+            out += e * e
+        out = np.sqrt(out)
+        return np.where(out > 0, np.maximum(v, 0) + out, v).reshape(np.shape(points_lab)[:-1])
+
+
+@dataclass
+class Library:
+    """A grain library: list-like over :class:`Grain`, plus metadata.
+
+    Attributes
+    ----------
+    grains : list of Grain
+    voxel_size : (dz, dy, dx), m
+    source : str
+    distributions : dict of arrays (see the module docstring)
+    attrs : dict
+        Everything else stored at the top of the file.
+    """
+
+    grains: list
+    voxel_size: tuple
+    source: str = ""
+    distributions: dict = field(default_factory=dict)
+    attrs: dict = field(default_factory=dict)
+
+    def __len__(self):
+        return len(self.grains)
+
+    def __iter__(self):
+        return iter(self.grains)
+
+    def __getitem__(self, i):
+        return self.grains[i]
+
+    def by_id(self, gid):
+        """The grain with segmentation label ``gid``."""
+        for g in self.grains:
+            if g.id == gid:
+                return g
+        raise KeyError(gid)
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def _farthest_points(pts, n, start):
+    """Indices of ``n`` points of ``pts`` (M, 3) chosen by farthest-point sampling."""
+    m = pts.shape[0]
+    out = np.empty(n, np.int64)
+    d = np.full(m, np.inf)
+    cur = start
+    for k in range(n):
+        out[k] = cur
+        best = -1.0
+        nxt = 0
+        px, py, pz = pts[cur, 0], pts[cur, 1], pts[cur, 2]
+        for i in range(m):
+            dx = pts[i, 0] - px
+            dy = pts[i, 1] - py
+            dz = pts[i, 2] - pz
+            dd = dx * dx + dy * dy + dz * dz
+            if dd < d[i]:
+                d[i] = dd
+            if d[i] > best:
+                best = d[i]
+                nxt = i
+        cur = nxt
+    return out
+
+
+def signed_distance(mask, spacing):
+    """Signed distance (float32, m, negative inside) of a boolean mask (module docs).
+
+    Examples
+    --------
+    >>> m = np.zeros((5, 5, 5), bool); m[1:4, 1:4, 1:4] = True
+    >>> float(signed_distance(m, (1.0, 1.0, 1.0))[2, 2, 2])
+    -1.5
+    """
+    from .segment import _edt
+
+    sp = tuple(float(s) for s in spacing)
+    h = min(sp)
+    d_in = _edt(mask, sampling=sp)
+    d_out = _edt(~mask, sampling=sp)
+    return np.where(mask, -(d_in - 0.5 * h), d_out - 0.5 * h).astype(np.float32)
+
+
+def surface_nodes(sdf, spacing, n):
+    """``n`` evenly spread points on the zero level of ``sdf`` (grid coordinates, m).
+
+    Returns
+    -------
+    (n, 3) array of (x, y, z) relative to the grid's first voxel centre (fewer
+    points if the surface mesh has fewer vertices and face centres).
+    """
+    from skimage.measure import marching_cubes
+
+    verts, faces, _, _ = marching_cubes(np.asarray(sdf, np.float32), 0.0, spacing=tuple(spacing))
+    cand = np.concatenate([verts, verts[faces].mean(axis=1)])  # vertices and face centres
+    cand = np.ascontiguousarray(cand[:, ::-1])  # (z, y, x) -> (x, y, z)
+    if cand.shape[0] <= n:
+        return cand
+    start = int(np.argmax(((cand - cand.mean(axis=0)) ** 2).sum(axis=1)))
+    return cand[_farthest_points(cand, int(n), start)]
+
+
+def _ellipsoid_ratios(moments, volume):
+    """Elongation b/a and flatness c/b of the ellipsoid with the same moments."""
+    m = np.asarray(moments, float)
+    v = np.asarray(volume, float)[:, None]
+    i1, i2, i3 = m[:, 0], m[:, 1], m[:, 2]
+    # I1 = V/5 (b^2 + c^2) <= I2 = V/5 (a^2 + c^2) <= I3 = V/5 (a^2 + b^2), a >= b >= c
+    a2 = np.maximum(5 / (2 * v[:, 0]) * (i2 + i3 - i1), 0)
+    b2 = np.maximum(5 / (2 * v[:, 0]) * (i1 + i3 - i2), 0)
+    c2 = np.maximum(5 / (2 * v[:, 0]) * (i1 + i2 - i3), 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.sqrt(b2 / a2), np.sqrt(c2 / b2)
+
+
+# --------------------------------------------------------------------------- build
+def build_library(seg, *, nodes=500, exclude_border=False, pad=3, min_voxels=8, progress=None):
+    """Build the grain-shape library of a segmentation.
+
+    Parameters
+    ----------
+    seg : xarray.Dataset or path
+        Output of :func:`lbdem.segment.segment` or a ``seg.h5`` file.
+    nodes : int
+        Surface nodes per grain (fewer for grains whose mesh is smaller).
+    exclude_border : bool
+        Leave out grains cut by the image border (or touching the container wall).
+    pad : int
+        Voxels of background kept around each grain's bounding box (the sdf is
+        positive there, so contacts are found just outside the grain).
+    min_voxels : int
+        Grains with fewer voxels are left out.
+    progress : lbdem.progress.Progress, optional
+
+    Returns
+    -------
+    Library
+
+    Raises
+    ------
+    InputError
+        If no grain is left.
+    """
+    from .segment import read_seg
+
+    if nodes < 4:
+        raise ParameterError(f"nodes={nodes}: give at least 4 surface nodes per grain")
+    if pad < 1:
+        raise ParameterError(f"pad={pad}: give at least 1 voxel of padding")
+    source = ""
+    if not hasattr(seg, "data_vars"):
+        source = str(seg)
+        seg = read_seg(seg)
+    source = source or str(seg.attrs.get("source", ""))
+    labels = seg["labels"].values
+    vs = tuple(float(v) for v in seg.attrs["voxel_size"])
+    img_origin = tuple(float(v) for v in seg.attrs.get("origin", (0.0, 0.0, 0.0)))  # z, y, x corner
+    ids = seg["grain_id"].values
+    bbox = seg["bbox"].values
+    border = seg["touches_border"].values.astype(bool)
+    if exclude_border and "touches_wall" in seg:
+        border = border | seg["touches_wall"].values.astype(bool)
+    vol = seg["volume"].values
+    cnt = seg["voxel_count"].values if "voxel_count" in seg else np.round(vol / np.prod(vs))
+    keep = (cnt >= min_voxels) & (~border if exclude_border else True)
+    if not keep.any():
+        why = " (all touch the border; try without --exclude-border)" if exclude_border else ""
+        raise InputError(f"no grain left for the library{why}")
+    shp = np.array(labels.shape)
+    grains = []
+    idx = np.nonzero(keep)[0]
+    for n_done, i in enumerate(idx):  # one small grid per grain
+        gid = int(ids[i])
+        lo = bbox[i, :3] - pad
+        hi = bbox[i, 3:] + pad
+        clo, chi = np.maximum(lo, 0), np.minimum(hi, shp)
+        sub = labels[clo[0]:chi[0], clo[1]:chi[1], clo[2]:chi[2]] == gid
+        mask = np.zeros(tuple(hi - lo), bool)
+        mask[tuple(slice(a, b) for a, b in zip(clo - lo, chi - lo))] = sub
+        sdf = signed_distance(mask, vs)
+        # lab (x, y, z) of the grid's first voxel centre
+        origin = np.array([img_origin[2] + (lo[2] + 0.5) * vs[2],
+                           img_origin[1] + (lo[1] + 0.5) * vs[1],
+                           img_origin[0] + (lo[0] + 0.5) * vs[0]])
+        cen = np.asarray(seg["centroid"].values[i], float)
+        R = np.asarray(seg["axes"].values[i], float)
+        pts = surface_nodes(sdf, vs, nodes) + origin
+        body = (pts - cen) @ R
+        grains.append(Grain(
+            id=gid, mask=mask, sdf=sdf, origin=origin, spacing=np.asarray(vs, float), nodes=body,
+            volume=float(vol[i]), centroid=cen, moments=np.asarray(seg["moments"].values[i], float),
+            orientation=np.asarray(seg["orientation"].values[i], float),
+            equivalent_diameter=float(seg["equivalent_diameter"].values[i]),
+            surface_area=float(seg["surface_area"].values[i]) if "surface_area" in seg else float("nan"),
+            sphericity=float(seg["sphericity"].values[i]) if "sphericity" in seg else float("nan"),
+            touches_border=bool(seg["touches_border"].values[i]),
+        ))
+        if progress is not None:
+            progress.update(n_done + 1)
+    dist = distributions(grains)
+    attrs = {"nodes_per_grain": int(nodes), "exclude_border": bool(exclude_border), "pad": int(pad),
+             "n_grains": len(grains), "segmentation_options": str(seg.attrs.get("options", ""))}
+    attrs.update({k: dist.pop(k) for k in ("d10", "d50", "d90", "sphericity_median")})
+    return Library(grains=grains, voxel_size=vs, source=source, distributions=dist, attrs=attrs)
+
+
+def distributions(grains):
+    """Size and shape distributions of a list of grains (keys as in ``/distributions``)."""
+    gid = np.array([g.id for g in grains])
+    d = np.array([g.equivalent_diameter for g in grains])
+    v = np.array([g.volume for g in grains])
+    sph = np.array([g.sphericity for g in grains])
+    mom = np.array([g.moments for g in grains]).reshape(-1, 3)
+    el, fl = _ellipsoid_ratios(mom, v)
+    order = np.argsort(d)
+    cdf = np.cumsum(v[order]) / v.sum()
+
+    def pct(p):
+        return float(np.interp(p, cdf, d[order]))
+
+    return {"grain_id": gid, "equivalent_diameter": d, "volume": v, "sphericity": sph,
+            "elongation": el, "flatness": fl, "size_d": d[order], "size_cdf": cdf,
+            "d10": pct(0.1), "d50": pct(0.5), "d90": pct(0.9),
+            "sphericity_median": float(np.nanmedian(sph)) if np.isfinite(sph).any() else float("nan")}
+
+
+# --------------------------------------------------------------------------- io
+_ARRAYS = ("mask", "sdf", "origin", "spacing", "nodes", "volume", "centroid", "moments", "orientation")
+_SCALARS = ("equivalent_diameter", "surface_area", "sphericity", "touches_border")
+
+
+def write_library(lib, path, *, compression=1):
+    """Write a :class:`Library` to ``library.h5`` (layout in the module docstring), atomically.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    import h5py
+
+    from .io import atomic_path
+
+    kw = dict(compression="gzip", compression_opts=int(compression), shuffle=True) if compression else {}
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as fh:
+            fh.attrs["format"] = FORMAT
+            fh.attrs["voxel_size"] = np.asarray(lib.voxel_size, float)
+            fh.attrs["source"] = str(lib.source)
+            fh.attrs["units"] = "m"
+            fh.attrs["sdf_definition"] = SDF_DEFINITION
+            for k, v in lib.attrs.items():
+                fh.attrs[k] = int(v) if isinstance(v, bool) else v
+            fh.attrs["n_grains"] = len(lib.grains)
+            gg = fh.create_group("grains")
+            for g in lib.grains:
+                h = gg.create_group(str(g.id))
+                for k in _ARRAYS:
+                    v = np.asarray(getattr(g, k))
+                    if v.ndim == 3:
+                        h.create_dataset(k, data=v, chunks=True, **kw)
+                    else:
+                        h.create_dataset(k, data=v)
+                h.create_dataset("axes", data=g.axes)
+                h.attrs["id"] = int(g.id)
+                for k in _SCALARS:
+                    h.attrs[k] = float(getattr(g, k)) if k != "touches_border" else int(g.touches_border)
+            dg = fh.create_group("distributions")
+            for k, v in lib.distributions.items():
+                dg.create_dataset(k, data=np.asarray(v))
+    return Path(path)
+
+
+def read_library(path):
+    """Read ``library.h5``.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    Library
+        ``lib.grains`` is a list of :class:`Grain` in ascending id order (``lib[i]``,
+        ``len(lib)`` and iteration work on the library directly); ``lib.voxel_size``,
+        ``lib.source``, ``lib.distributions`` (dict of arrays), ``lib.attrs``.
+
+    Raises
+    ------
+    InputError
+        Missing file or not an lbdem grain library.
+    """
+    import h5py
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such grain library; run 'lbdem grains SEG.h5 --out {p.name}' first")
+    try:
+        fh = h5py.File(p, "r")
+    except OSError as exc:
+        raise InputError(f"{p}: not an HDF5 file ({exc})") from None
+    with fh:
+        if fh.attrs.get("format", "") != FORMAT or "grains" not in fh:
+            raise InputError(f"{p}: not an lbdem grain library (format {FORMAT!r}); "
+                             "make one with 'lbdem grains'")
+        attrs = {}
+        for k, v in fh.attrs.items():
+            if isinstance(v, bytes):
+                v = v.decode()
+            elif isinstance(v, np.generic):
+                v = v.item()
+            attrs[k] = v
+        grains = []
+        for name in sorted(fh["grains"], key=int):
+            h = fh["grains"][name]
+            rec = {k: h[k][()] for k in _ARRAYS}
+            sc = {k: h.attrs[k] for k in _SCALARS if k in h.attrs}
+            grains.append(Grain(
+                id=int(h.attrs.get("id", name)), mask=rec["mask"].astype(bool), sdf=rec["sdf"],
+                origin=np.asarray(rec["origin"], float), spacing=np.asarray(rec["spacing"], float),
+                nodes=np.asarray(rec["nodes"], float), volume=float(rec["volume"]),
+                centroid=np.asarray(rec["centroid"], float), moments=np.asarray(rec["moments"], float),
+                orientation=np.asarray(rec["orientation"], float),
+                equivalent_diameter=float(sc.get("equivalent_diameter", np.nan)),
+                surface_area=float(sc.get("surface_area", np.nan)),
+                sphericity=float(sc.get("sphericity", np.nan)),
+                touches_border=bool(sc.get("touches_border", 0))))
+        dist = {k: fh["distributions"][k][()] for k in fh["distributions"]} if "distributions" in fh else {}
+    vs = tuple(float(v) for v in attrs.pop("voxel_size"))
+    source = attrs.pop("source", "")
+    attrs.pop("format", None)
+    return Library(grains=grains, voxel_size=vs, source=source, distributions=dist, attrs=attrs)
+
+
+def library_summary(lib):
+    """One-line-per-item summary dict of a library (for logs and the CLI)."""
+    d = lib.distributions
+    return {"n_grains": len(lib), "d10": lib.attrs.get("d10"), "d50": lib.attrs.get("d50"),
+            "d90": lib.attrs.get("d90"), "sphericity_median": lib.attrs.get("sphericity_median"),
+            "elongation_median": float(np.nanmedian(d["elongation"])) if len(lib) else None,
+            "source": lib.source}
+
+
+__all__ = ["Grain", "Library", "build_library", "write_library", "read_library", "signed_distance",
+           "surface_nodes", "distributions", "library_summary"]
