@@ -3,6 +3,7 @@
 seed: 0
 gravity: 9.81                # m/s^2, along -z
 dt: null                     # s; null = the engine's stable default (fraction of the contact duration)
+threads: auto                # numba threads of the DEM: a number, or auto (1 below 1000 grains, else all)
 material:
   law: hertz                 # hertz | linear
   youngs_modulus: null       # Pa; null = engine default (settled-bed overlap < 0.5 % of d)
@@ -32,6 +33,7 @@ stop:
   t_max: 10.0                # s, time limit (reported as stop reason "time limit")
   check_interval: 2.0e-3     # s between insertion / stop checks
   min_time: 0.0              # s, never stop before
+  rest_window: 2.0           # both must hold this long, in sqrt(d / g)
 output:
   interval: 0.05             # s between trajectory frames in packing.h5 (0 = final state only)
 plug:

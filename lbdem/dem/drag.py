@@ -50,7 +50,7 @@ import math
 import warnings
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..errors import ParameterError
 
@@ -221,12 +221,12 @@ def _deposit(pos, vol, lo, h, n, periodic):
     return solid
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _gather(pos, node_eps, lo, h, n, periodic):
     out = np.empty(pos.shape[0])
-    for p in prange(pos.shape[0]):
-        idx = np.empty((8, 3), np.int64)
-        w = np.empty(8)
+    idx = np.empty((8, 3), np.int64)
+    w = np.empty(8)
+    for p in range(pos.shape[0]):
         _cic(pos[p], lo, h, n, periodic, idx, w)
         e = 0.0
         for k in range(8):
@@ -305,7 +305,7 @@ class VoidageGrid:
 # ---------------------------------------------------------------------------
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def plug_forces(vel, omega, eps, d, vol, U, rho_f, mu, gz, closure, n_rz):
     """Drag, buoyancy and rotational drag of every grain (numba kernel).
 
@@ -335,7 +335,7 @@ def plug_forces(vel, omega, eps, d, vol, U, rho_f, mu, gz, closure, n_rz):
     N = vel.shape[0]
     F = np.zeros((N, 3))
     T = np.zeros((N, 3))
-    for i in prange(N):
+    for i in range(N):  # serial: O(N) and cheap; threads cost more than they save per step
         e = eps[i]
         s0 = -vel[i, 0]
         s1 = -vel[i, 1]

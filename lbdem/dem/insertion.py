@@ -104,17 +104,27 @@ def lattice_sites(container, r_b, z_lo, n_min, *, gap=0.1, jitter=0.25, rng=None
         if X.size == 0:
             raise ParameterError(f"cylinder radius {R:g} m holds no grain of bounding radius {r_b:g} m")
     per_layer = X.size
-    n_layers = max(1, int(math.ceil(n_min / per_layer)))
-    z0 = z_lo + r_b + j
-    zs = z0 + np.arange(n_layers) * s
+    if per[2]:  # fully periodic box: layers evenly over the period, no floor
+        Lz = hi[2] - lo[2]
+        n_layers = max(1, int(math.floor(Lz / s)))
+        zs = lo[2] + (np.arange(n_layers) + 0.5) * (Lz / n_layers)
+        if n_layers * per_layer < n_min:
+            raise ParameterError(
+                f"{n_min} grains do not fit in the periodic box ({n_layers * per_layer} sites of "
+                f"spacing {s:g} m): enlarge the box or lower insertion.gap / jitter")
+        z_max = None
+    else:
+        n_layers = max(1, int(math.ceil(n_min / per_layer)))
+        z0 = z_lo + r_b + j
+        zs = z0 + np.arange(n_layers) * s
     if z_max is not None and zs[-1] > z_max:
         raise ParameterError(
             f"{n_min} grains do not fit between z = {z_lo:g} and {z_max:g} m "
             f"({per_layer} per layer): make the container taller or the groups smaller")
     pts = np.concatenate([np.stack([X, Y, np.full_like(X, z)], 1) for z in zs])
     pts = pts + rng.uniform(-j, j, pts.shape)
-    if per[0] or per[1]:
-        for a in range(2):
+    if per.any():
+        for a in range(3):
             if per[a]:
                 pts[:, a] = lo[a] + np.mod(pts[:, a] - lo[a], hi[a] - lo[a])
     # fill the lowest layers first, random sites within them
@@ -273,13 +283,13 @@ def separate_overlaps(sim, *, tol, max_steps=20000, check_every=50, gravity_off=
         while ov > tol and steps < max_steps:
             for _ in range(check_every):
                 sim.step(1)
-                sim.velocities[:] = 0.0
-                sim.omegas[:] = 0.0
+                sim.velocities = 0.0
+                sim.omegas = 0.0
             steps += check_every
             ov = float(sim.max_overlap())
     finally:
         if restore:
             restore()
-    sim.velocities[:] = 0.0
-    sim.omegas[:] = 0.0
+    sim.velocities = 0.0
+    sim.omegas = 0.0
     return {"steps": steps, "initial_overlap": ov0, "final_overlap": ov}

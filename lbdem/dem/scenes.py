@@ -29,14 +29,18 @@ Scenes
 Stop criterion (after the last grain is in)
     At rest when the mean kinetic energy per grain (translational + rotational) is
     below ``ke_rel * m g d`` and the fastest grain is slower than
-    ``speed_rel * sqrt(g d)`` (``m``, ``d`` the mean grain mass and diameter); else
-    at the time limit ``t_max`` (the stop reason says which).
+    ``speed_rel * sqrt(g d)`` (``m``, ``d`` the mean grain mass and diameter), both
+    without interruption for ``rest_window * sqrt(d / g)``; else at the time limit
+    ``t_max`` (the stop reason says which).  Defaults: ``1e-5 m g d``,
+    ``0.01 sqrt(g d)`` (1 mm/s for 1 mm grains), 2 ``sqrt(d / g)`` (20 ms).
 
 Stability
-    A non-finite state, or a kinetic energy that grows above the energy the scene
-    put in (potential energy released since the start, plus the work of the
-    external forces bounded by ``(|F| |v|) t``, times 10), stops the run with a
-    :class:`lbdem.errors.StabilityError` naming the time step and the stiffness.
+    The engine's guard (:meth:`lbdem.dem.Simulation.check_stability`: energy growth
+    beyond the work of gravity and the external forces, or NaN) raises
+    :class:`lbdem.errors.StabilityError` naming the time step and the stiffness;
+    the runner checks for a non-finite state after every chunk as well.  The
+    default stiffness is set for the estimated bed height (solid fraction 0.5), not
+    the container height with its insertion space.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ DEFAULTS = {
     "seed": 0,
     "gravity": 9.81,                 # m/s^2, along -z
     "dt": None,                      # s; None = the engine's stable default
+    "threads": "auto",               # numba threads of the DEM: int, or auto (1 below 1000 grains, else all)
     "material": {
         "law": "hertz",              # hertz | linear
         "youngs_modulus": None,      # Pa; None = engine default (settled overlap < 0.5 % d)
@@ -90,6 +95,7 @@ DEFAULTS = {
         "t_max": 10.0,               # s, time limit
         "check_interval": 2.0e-3,    # s between insertion/stop checks
         "min_time": 0.0,             # s, never stop before
+        "rest_window": 2.0,          # both must hold this long, in sqrt(d / g)
     },
     "output": {"interval": 0.05},    # s between trajectory frames (0 = final state only)
     "plug": {
@@ -144,6 +150,7 @@ class StopCriterion:
     t_max: float
     check_interval: float
     min_time: float = 0.0
+    rest_window: float = 0.0
 
     def thresholds(self, m, d, g):
         """(kinetic energy per grain in J, speed in m/s)."""
@@ -209,6 +216,9 @@ def build_container(cfg, source):
             out = {"kind": "box", "periodic": [pl, pl, False], "floor": True}
     else:
         raise ParameterError(f"container.kind must be box, periodic or cylinder, got {kind!r}")
+    out["bed_height_estimate"] = V / (0.5 * area)  # m, loose bed (solid fraction 0.5)
+    if kind == "periodic":
+        out["bed_height_estimate"] = hi[2]
     if hi[2] is None:
         if c["height"] is not None:
             hi[2] = float(c["height"])
@@ -293,7 +303,7 @@ def _stop(cfg):
         if not s[k] > 0:
             raise ParameterError(f"stop.{k} must be positive (s), got {s[k]}")
     return StopCriterion(float(s["ke_rel"]), float(s["speed_rel"]), float(s["t_max"]),
-                         float(s["check_interval"]), float(s["min_time"]))
+                         float(s["check_interval"]), float(s["min_time"]), float(s["rest_window"]))
 
 
 def vacuum(source, cfg, container, rng):
@@ -357,14 +367,7 @@ register_scene("fluid", fluid)
 
 
 def _stiffness_text(sim, cfg):
-    m = cfg["material"]
-    st = getattr(sim, "stats", None)
-    kn = None
-    if isinstance(st, dict):
-        kn = st.get("stiffness") or st.get("k_n")
-    if m["law"] == "linear":
-        return f"linear k_n = {kn or m['stiffness']} N/m"
-    return f"hertz E = {m['youngs_modulus'] or (st or {}).get('youngs_modulus', 'default')} Pa"
+    return getattr(sim, "_stiffness_text", f"{cfg['material']['law']} contacts")
 
 
 def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
@@ -400,7 +403,13 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
     sc = SCENES[scene](source, cfg, container, rng)
     g = float(cfg["gravity"])
     sim = Simulation(_dem_shapes(source), _material(cfg, source.density), _dem_container(container),
-                     gravity=(0.0, 0.0, -g), dt=cfg["dt"])
+                     gravity=(0.0, 0.0, -g), dt=cfg["dt"], bed_height=container["bed_height_estimate"],
+                     threads=None if cfg["threads"] == "auto" else cfg["threads"], progress=False)
+    auto_threads = cfg["threads"] == "auto"
+    if auto_threads:
+        import numba
+
+        all_threads = int(numba.config.NUMBA_NUM_THREADS)
     dt = float(sim.dt)
     vols = source.volumes()
     masses_shape = source.density * vols
@@ -433,7 +442,8 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
     t_wall = _time.perf_counter()
     next_frame = 0.0
     reason = None
-    pe0 = 0.0
+    rest_since = None
+    rest_for = sc.stop.rest_window * math.sqrt(d_mean / g)
     n_sep = []
     steps = 0
     while True:
@@ -443,7 +453,8 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
             present = ins.shape_ids[:n_in]
             sids, pos, quat = ins.next_group(float(sim.time), np.asarray(sim.positions).reshape(-1, 3), present)
             sim.add(sids, pos, quaternions=quat)
-            pe0 += float(np.sum(masses_shape[sids] * g * pos[:, 2]))
+            if auto_threads:  # thread start-up costs more than it saves on small beds
+                sim.threads = 1 if len(sim.positions) < 1000 else all_threads
             if ins.mode == "as_segmented":
                 n_sep.append(_separate(sim, ins, masses_shape, g, cfg, d_mean))
         if out_int > 0 and sim.time >= next_frame - 1e-12:
@@ -460,19 +471,16 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
         if not (np.all(np.isfinite(pos)) and np.isfinite(ke)):
             raise StabilityError(f"DEM state became non-finite at t = {t:.4g} s with dt = {dt:.3g} s "
                                  f"({_stiffness_text(sim, cfg)}): lower dt or the stiffness")
-        pe = float(np.sum(masses_shape[ins.shape_ids[: len(pos)]] * g * pos[:, 2]))
-        budget = max(pe0 - pe, 0.0) + 1e-3 * m_mean * g * d_mean * len(pos)
-        if forces is not None:
-            budget += 10.0 * m_mean * g * d_mean * len(pos)  # fluid forces do work: looser bound
-        if ke > 10.0 * budget:
-            raise StabilityError(
-                f"DEM kinetic energy {ke:.3g} J grew beyond the {budget:.3g} J put in at t = {t:.4g} s "
-                f"with dt = {dt:.3g} s ({_stiffness_text(sim, cfg)}): lower dt or the stiffness")
         vmax = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
         prog.update(steps, grains=len(pos), t_s=t, ke_per_grain=ke / max(len(pos), 1), vmax=vmax)
         if ins.done and t >= sc.stop.min_time and ke / max(len(pos), 1) < ke_tol and vmax < v_tol:
-            reason = "at rest"
-            break
+            if rest_since is None:
+                rest_since = t
+            if t - rest_since >= rest_for - 1e-12:
+                reason = "at rest"
+                break
+        else:
+            rest_since = None
         if t >= sc.stop.t_max:
             reason = "time limit"
             break
@@ -498,6 +506,10 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
         "particle_steps": int(steps * n),
         "groups": ins.n_groups,
         "engine_stats": stats,
+        "stiffness_N_m": float(getattr(sim, "stiffness", float("nan"))),
+        "youngs_modulus_Pa": getattr(sim, "youngs_modulus", None),
+        "contact_duration_s": float(getattr(sim, "contact_duration", float("nan"))),
+        "stiffness_text": _stiffness_text(sim, cfg),
         **sc.info,
     }
     if n_sep:
