@@ -1,0 +1,206 @@
+"""The lattice Boltzmann method as data: collision, forcing, boundaries.
+
+:class:`Method` holds the choices (BGK or TRT, relaxation times, Guo forcing) and the
+derived relaxation rates; :func:`collision_source` turns the D3Q19 tables of
+:mod:`lbdem.lbm.lattice` and the method into the unrolled per-node collision code
+that :mod:`lbdem.lbm.kernels` runs (the generated block in ``kernels.py`` is checked
+against this generator by the tests; regenerate with
+``python -m lbdem.lbm.method``).
+
+Scheme (lattice units, dx = dt = 1, cs^2 = 1/3)
+------------------------------------------------
+* Storage: deviations ``g_i = f_i - w_i`` from the rest state (rho = 1, u = 0), so
+  float32 storage keeps the small flow-carrying part of ``f`` at full relative
+  precision.
+* Moments: ``rho = 1 + sum g_i``; ``rho u = sum c_i g_i + F / 2`` (Guo: the velocity
+  includes half the body force density ``F``).
+* Equilibrium (standard, quadratic): ``f_i^eq = w_i rho (1 + 3 c.u + 9/2 (c.u)^2 - 3/2 u.u)``.
+* TRT: for each pair (i, ibar) of opposite directions, symmetric and antisymmetric
+  parts relax with ``omega+ = 1/tau`` and ``omega-``, where
+  ``Lambda = (1/omega+ - 1/2)(1/omega- - 1/2)`` is the magic parameter (3/16 places a
+  half-way bounce-back wall exactly half-way between nodes for Poiseuille flow,
+  so that the permeability does not depend on tau). BGK: ``omega- = omega+``.
+* Guo forcing: source ``S_i = w_i [3 (c_i - u) + 9 (c_i.u) c_i] . F``, split into its
+  symmetric part ``w_i (9 (c.u)(c.F) - 3 u.F)`` multiplied by ``1 - omega+/2`` and
+  its antisymmetric part ``3 w_i c.F`` multiplied by ``1 - omega-/2``.
+* Initial state: rest *in the forced sense*: rho = 1 and the Guo velocity zero,
+  i.e. ``g_i = -3/2 w_i c_i.F`` (so ``sum c g = -F/2``); starting from
+  ``f = f^eq(1, 0)`` instead would start with ``u = F/2``.
+* Walls: half-way bounce-back (built into the AA-pattern neighbour table).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from . import lattice
+
+COLLISIONS = ("trt", "bgk")
+
+
+@dataclass(frozen=True)
+class Method:
+    """Collision and forcing choices.
+
+    Parameters
+    ----------
+    collision : {"trt", "bgk"}
+    tau : float
+        Relaxation time of the symmetric moments (sets the viscosity
+        ``nu = (tau - 1/2) / 3``); must exceed 0.5.
+    magic : float
+        TRT magic parameter Lambda (3/16 by default); ignored for BGK.
+
+    Examples
+    --------
+    >>> m = Method("trt", tau=1.0)
+    >>> round(m.nu, 6), round(1 / m.omega_minus, 4)
+    (0.166667, 0.875)
+    """
+
+    collision: str = "trt"
+    tau: float = 1.0
+    magic: float = 3.0 / 16.0
+
+    def __post_init__(self):
+        if self.collision not in COLLISIONS:
+            raise ParameterError(f"collision={self.collision!r} is unknown; use one of {COLLISIONS}")
+        if not np.isfinite(self.tau) or self.tau <= 0.5:
+            raise ParameterError(
+                f"tau={self.tau} must be > 0.5 (tau <= 0.5 means zero or negative viscosity); "
+                "use e.g. --tau 1.0")
+        if self.collision == "trt" and (not np.isfinite(self.magic) or self.magic <= 0):
+            raise ParameterError(f"magic={self.magic} must be > 0 (3/16 is the usual choice)")
+
+    @property
+    def nu(self):
+        """Kinematic viscosity, lattice units."""
+        return (self.tau - 0.5) / 3.0
+
+    @property
+    def omega_plus(self):
+        return 1.0 / self.tau
+
+    @property
+    def omega_minus(self):
+        if self.collision == "bgk":
+            return 1.0 / self.tau
+        return 1.0 / (self.magic / (self.tau - 0.5) + 0.5)
+
+
+def _dot(c, names):
+    """Source text of c . (names) for an integer vector c."""
+    terms = []
+    for ci, n in zip(c, names):
+        if ci == 1:
+            terms.append(f"+ {n}")
+        elif ci == -1:
+            terms.append(f"- {n}")
+        elif ci != 0:
+            terms.append(f"+ {ci} * {n}")
+    if not terms:
+        return "0.0"
+    s = " ".join(terms)
+    return s[2:] if s.startswith("+ ") else "-" + s[2:]
+
+
+def _sum(coeffs, prefix):
+    terms = []
+    for i, ci in enumerate(coeffs):
+        if ci == 1:
+            terms.append(f"+ {prefix}{i}")
+        elif ci == -1:
+            terms.append(f"- {prefix}{i}")
+    s = " ".join(terms)
+    return s[2:] if s.startswith("+ ") else "-" + s[2:]
+
+
+def collision_source(indent=8):
+    """Unrolled D3Q19 TRT + Guo collision of one node, as Python source lines.
+
+    Inputs (local variables): ``g0 .. g18`` (deviations from the rest state),
+    ``omp, omm`` (omega+ and omega-), ``ap = 1 - omp/2``, ``am = 1 - omm/2``,
+    ``F0, F1, F2`` (body force density along the internal axes). Outputs:
+    ``h0 .. h18`` (post-collision deviations), and ``rho, u0, u1, u2`` (the Guo
+    velocity of the node). BGK is the special case ``omm == omp``.
+
+    Returns
+    -------
+    list of str
+    """
+    C, W = lattice.C, lattice.W
+    pad = " " * indent
+    L = []
+    L.append(f"drho = {' + '.join(f'g{i}' for i in range(lattice.Q))}")
+    for a in range(3):
+        L.append(f"j{a} = {_sum(C[:, a], 'g')}")
+    L.append("rho = 1.0 + drho")
+    L.append("irho = 1.0 / rho")
+    for a in range(3):
+        L.append(f"u{a} = (j{a} + 0.5 * F{a}) * irho")
+    L.append("usq = u0 * u0 + u1 * u1 + u2 * u2")
+    L.append("uF = u0 * F0 + u1 * F1 + u2 * F2")
+    L.append("base = drho - 1.5 * rho * usq")  # w_i-free part of g_eq^+ (without c.u terms)
+    L.append("sbase = -3.0 * uF")
+    w0 = repr(float(W[0]))
+    L.append(f"h0 = g0 - omp * (g0 - {w0} * base) + ap * {w0} * sbase")
+    for i, ib in lattice.PAIRS:
+        w = repr(float(W[i]))
+        c = C[i]
+        L.append(f"cu = {_dot(c, ['u0', 'u1', 'u2'])}")
+        L.append(f"cF = {_dot(c, ['F0', 'F1', 'F2'])}")
+        L.append(f"dp = -omp * (0.5 * (g{i} + g{ib}) - {w} * (base + 4.5 * rho * cu * cu))"
+                 f" + ap * {w} * (9.0 * cu * cF + sbase)")
+        L.append(f"dm = -omm * (0.5 * (g{i} - g{ib}) - {w} * 3.0 * rho * cu) + am * {w} * 3.0 * cF")
+        L.append(f"h{i} = g{i} + dp + dm")
+        L.append(f"h{ib} = g{ib} + dp - dm")
+    return [pad + s for s in L]
+
+
+BEGIN = "# >>> generated by lbdem.lbm.method.collision_source (do not edit) >>>"
+END = "# <<< generated <<<"
+
+
+def expand_template(text):
+    """Replace every ``# @collide`` line of ``text`` by the generated collision code,
+    indented like the marker, wrapped in BEGIN/END markers; existing generated
+    blocks are regenerated. Returns the new text."""
+    out = []
+    lines = text.splitlines()
+    k = 0
+    while k < len(lines):
+        line = lines[k]
+        stripped = line.strip()
+        if stripped == BEGIN:
+            indent = len(line) - len(line.lstrip())
+            while lines[k].strip() != END:
+                k += 1
+            k += 1
+            out.append(" " * indent + BEGIN)
+            out.extend(collision_source(indent))
+            out.append(" " * indent + END)
+            continue
+        if stripped == "# @collide":
+            indent = len(line) - len(line.lstrip())
+            out.append(" " * indent + BEGIN)
+            out.extend(collision_source(indent))
+            out.append(" " * indent + END)
+        else:
+            out.append(line)
+        k += 1
+    return "\n".join(out) + "\n"
+
+
+def kernels_path():
+    from pathlib import Path
+
+    return Path(__file__).with_name("kernels.py")
+
+
+if __name__ == "__main__":  # regenerate the collision blocks of kernels.py
+    p = kernels_path()
+    p.write_text(expand_template(p.read_text()))
+    print(f"regenerated {p}")

@@ -1,0 +1,240 @@
+"""Permeability of a pore image: run the solver to a steady state, report k.
+
+Darcy's law with the superficial (Darcy) velocity ``U`` (mean over the whole
+sample volume of the flow-axis velocity, solids counted as zero, Guo's half-force
+correction included) and the driving pressure gradient ``G`` (body force plus,
+for the sealed boundary, the pressure drop across the sample):
+
+    k_lu = nu_lu * U / G          [voxel^2],  k_m2 = k_lu * dx^2
+
+Convergence: k is evaluated every ``check_every`` (100) steps; the run stops when
+the relative change of k over the last ``window`` (1000) steps is below ``tol``,
+or at ``max_steps`` (then ``converged`` is false and a warning is added; this is
+not an error).  NaN/Inf raises :class:`~lbdem.errors.StabilityError` (no number
+is reported for a diverged run).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .. import units
+from ..errors import InputError, ParameterError, StabilityError
+from ..progress import Progress
+from .solver import Solver
+
+#: steps between two evaluations of k (even: the AA layout is natural there)
+CHECK_EVERY = 100
+#: steps over which the relative change of k is compared with ``tol``
+WINDOW = 1000
+MACH_LIMIT = 0.1
+RE_LIMIT = 0.1
+
+
+@dataclass
+class PermeabilityResult:
+    """Result of :func:`permeability` (SI at the interface; ``_lu`` = lattice units).
+
+    ``to_dict()`` gives the JSON record written by ``lbdem permeability --json``.
+    """
+
+    k_m2: float
+    k_darcy: float
+    k_lu: float
+    porosity: float
+    connected_porosity: float
+    axis: str
+    boundary: str
+    collision: str
+    tau: float
+    body_force_lu: float
+    mach_max: float
+    reynolds: float
+    steps: int
+    converged: bool
+    residual: float | None
+    setup_s: float
+    wall_time_s: float
+    mlups: float
+    warnings: list = field(default_factory=list)
+    n_fluid: int = 0
+    bytes_per_fluid_voxel: float = 0.0
+    voxel_size: float = 0.0
+    precision: str = "float64"
+    removed_voxels: int = 0
+    hydraulic_diameter_m: float = 0.0
+    nu: float = 1e-6
+    u_darcy_m_s: float = 0.0
+    pressure_gradient_pa_m: float = 0.0
+    shape: tuple = ()
+
+    def to_dict(self):
+        d = asdict(self)
+        d["shape"] = list(self.shape)
+        for k, v in d.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                d[k] = None
+        return d
+
+    def summary(self):
+        """A few human-readable lines."""
+        lines = [
+            f"permeability k = {self.k_m2:.6g} m^2 = {self.k_darcy:.6g} darcy "
+            f"({self.k_lu:.6g} voxel^2), axis {self.axis}, {self.boundary}",
+            f"porosity {self.porosity:.4f} (connected {self.connected_porosity:.4f}, "
+            f"{self.removed_voxels} isolated pore voxels removed)",
+            f"{self.collision.upper()} tau {self.tau:g}, body force {self.body_force_lu:.3g} lu, "
+            f"Mach max {self.mach_max:.3g}, Re {self.reynolds:.3g}",
+            f"{self.steps} steps, converged {self.converged} (residual {self.residual}), "
+            f"setup {self.setup_s:.2f} s, run {self.wall_time_s:.2f} s, {self.mlups:.1f} MLUPS, "
+            f"{self.bytes_per_fluid_voxel:.0f} B per fluid voxel",
+        ]
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+
+def _voxel_size(pore, voxel_size):
+    from ..io import normalise_voxel_size
+
+    if voxel_size is None:
+        attrs = getattr(pore, "attrs", {}) or {}
+        voxel_size = attrs.get("voxel_size")
+    if voxel_size is None:
+        raise InputError("the voxel size is unknown: pass voxel_size (--voxel-size M, in m)")
+    vs = normalise_voxel_size(voxel_size)
+    if max(vs) - min(vs) > 1e-6 * max(vs):
+        raise InputError(f"voxel size {vs} m is not cubic; the D3Q19 lattice needs cubic "
+                         "voxels (resample the image first)")
+    return vs[0]
+
+
+def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, tol=1e-6,
+                 max_steps=200000, boundary="sealed", precision="float64", body_force_lu=None,
+                 nu=1e-6, progress=True, threads=None, magic=3.0 / 16.0, buffer_layers=None,
+                 check_every=CHECK_EVERY, window=WINDOW):
+    """Permeability of a pore image by D3Q19 LBM.
+
+    Parameters
+    ----------
+    pore : bool array or xarray.DataArray [z, y, x]
+        True = pore (fluid).
+    voxel_size : float, m
+        Cubic voxel size (default: the DataArray's ``voxel_size`` attribute).
+    axis : {"z", "y", "x"}
+        Flow direction.
+    collision : {"trt", "bgk"}
+    tau : float
+        Relaxation time (> 0.5).
+    tol : float
+        Relative change of k over ``window`` steps at which the run stops.
+    max_steps : int
+    boundary : {"sealed", "periodic"}
+        See :mod:`lbdem.lbm.solver`.
+    precision : {"float64", "float32"}
+    body_force_lu : float, optional
+        Body-force density in lattice units (default chosen for Re, Mach ~ 0.01).
+    nu : float
+        Kinematic viscosity of the fluid, m^2/s (for the SI velocity and gradient
+        reported; k itself does not depend on it).
+    progress : bool
+        Report progress on stderr.
+    threads : int, optional
+    magic, buffer_layers : see :class:`~lbdem.lbm.solver.Solver`.
+    check_every, window : int
+        Steps between evaluations of k, and the convergence window.
+
+    Returns
+    -------
+    PermeabilityResult
+
+    Raises
+    ------
+    InputError
+        No percolating pore path, no solid (periodic), bad image or voxel size.
+    ParameterError
+        tau <= 0.5 or other invalid parameters.
+    StabilityError
+        The run produced NaN/Inf.
+    """
+    t0 = time.perf_counter()
+    dx = _voxel_size(pore, voxel_size)
+    if not (tol > 0):
+        raise ParameterError(f"tol={tol} must be > 0")
+    max_steps = int(max_steps)
+    if max_steps < 1:
+        raise ParameterError(f"max_steps={max_steps} must be >= 1")
+    check_every = int(check_every)
+    window = int(window)
+    if check_every < 2 or check_every % 2 or window % check_every:
+        raise ParameterError("check_every must be even and divide window")
+    if not (nu > 0):
+        raise ParameterError(f"nu={nu} m^2/s must be > 0")
+    s = Solver(pore, collision=collision, tau=tau, magic=magic, precision=precision,
+               boundary=boundary, axis=axis, body_force_lu=body_force_lu, threads=threads,
+               buffer_layers=buffer_layers)
+    setup_s = time.perf_counter() - t0
+
+    prog = Progress("LBM", total=max_steps, enabled=progress)
+    t1 = time.perf_counter()
+    hist = {}
+    converged = False
+    resid = math.nan
+    d = None
+    last_ok = 0
+    while s.steps_done < max_steps:
+        n = min(check_every, max_steps - s.steps_done)
+        s.step(n)
+        d = s.diagnostics()
+        if not d["finite"]:
+            raise StabilityError(
+                f"LBM diverged: NaN/Inf at step {s.steps_done} (finite at step {last_ok}, "
+                f"Mach then {hist.get(last_ok, (0, math.nan))[1]:.3g}); likely cause: tau={tau} "
+                f"too close to 0.5 or body force {s.body_force_lu:.3g} lu too large; raise --tau "
+                "or lower --body-force")
+        last_ok = s.steps_done
+        hist[s.steps_done] = (d["k_lu"], d["mach_max"])
+        old = hist.get(s.steps_done - window)
+        if old is not None:
+            k, ko = d["k_lu"], old[0]
+            resid = abs(k - ko) / abs(k) if k != 0 else math.inf
+            if resid < tol:
+                converged = True
+                break
+        prog.update(s.steps_done, k_lu=float(d["k_lu"]), residual=float(resid))
+    wall = time.perf_counter() - t1
+    prog.close(f"{s.steps_done} steps, k = {d['k_lu']:.6g} voxel^2, converged {converged}")
+
+    warnings = []
+    if not converged:
+        warnings.append(f"not converged: relative change of k over {window} steps is {resid:.3g} "
+                        f"> tol {tol:g} after {s.steps_done} steps (raise --max-steps)")
+    if d["mach_max"] > MACH_LIMIT:
+        warnings.append(f"Mach number {d['mach_max']:.3g} > {MACH_LIMIT}: compressibility errors; "
+                        "lower the body force")
+    if d["reynolds"] > RE_LIMIT:
+        warnings.append(f"pore Reynolds number {d['reynolds']:.3g} > {RE_LIMIT}: beyond the Darcy "
+                        "(creeping flow) regime; lower the body force")
+    if not d["k_lu"] > 0:
+        warnings.append(f"non-positive permeability {d['k_lu']:.3g}: the flow has not developed")
+    lu = units.LatticeUnits(dx=dx, nu=nu, tau=tau)
+    k_m2 = units.permeability_to_si(d["k_lu"], dx)
+    n_vox = s.n_fluid
+    return PermeabilityResult(
+        k_m2=k_m2, k_darcy=units.m2_to_darcy(k_m2), k_lu=float(d["k_lu"]),
+        porosity=s.porosity, connected_porosity=s.connected_porosity, axis=axis,
+        boundary=boundary, collision=collision, tau=float(tau), body_force_lu=s.body_force_lu,
+        mach_max=float(d["mach_max"]), reynolds=float(d["reynolds"]), steps=int(s.steps_done),
+        converged=converged, residual=None if not math.isfinite(resid) else float(resid),
+        setup_s=setup_s, wall_time_s=wall,
+        mlups=n_vox * s.steps_done / wall / 1e6 if wall > 0 else math.nan,
+        warnings=warnings, n_fluid=n_vox, bytes_per_fluid_voxel=s.nbytes / n_vox,
+        voxel_size=dx, precision=precision, removed_voxels=s.removed_voxels,
+        hydraulic_diameter_m=s.hydraulic_diameter * dx, nu=nu,
+        u_darcy_m_s=float(lu.velocity_to_si(d["u_darcy"])),
+        pressure_gradient_pa_m=float(lu.force_density_to_si(d["gradient"])),
+        shape=tuple(int(v) for v in np.shape(getattr(pore, "values", pore))),
+    )

@@ -1,0 +1,384 @@
+"""D3Q19 solver on the fluid voxels only: setup, time stepping, diagnostics.
+
+:class:`Solver` turns a boolean pore image into the fluid-only AA-pattern layout
+of :mod:`lbdem.lbm.kernels` and advances it.  Geometry and driving:
+
+* The flow axis (``axis`` = "z", "y" or "x" of the ``[z, y, x]`` image) becomes
+  axis 0 of the internal array; flow is driven along +axis by a body-force
+  density ``F`` (lattice units, force per unit volume = equivalent pressure
+  gradient).
+* ``boundary="periodic"``: the sample is periodic in all three directions; the
+  force acts on every fluid node.
+* ``boundary="sealed"`` (a lab permeameter): one solid wall layer is added outside
+  the four faces parallel to the flow, and ``buffer_layers`` layers of free fluid
+  (walls on their four sides) before the inlet and after the outlet; the domain is
+  periodic along the flow through the buffers.  The body force acts on the sample's
+  nodes only; the buffers carry the flow from the outlet back to the inlet, driven
+  by the pressure that builds up.  The permeability uses the sample length only,
+  with the pressure gradient ``G = F + (p_in - p_out) / L``, ``p_in`` and ``p_out``
+  being the cross-section mean pressures (``p = rho / 3``) extrapolated from the
+  two buffer layers next to each face to the inlet and outlet faces.
+* Fluid voxels not connected to a cluster that percolates along the flow axis
+  (D3Q19 links, i.e. face and edge neighbours; periodic) are removed before the
+  solve; none percolating raises :class:`~lbdem.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError, ParameterError
+from . import kernels, lattice
+from .method import Method
+
+AXES = {"z": 0, "y": 1, "x": 2}
+#: internal axis order (a0 = flow axis, a1, a2) as axes of the [z, y, x] image
+_PERM = {"z": (0, 1, 2), "y": (1, 0, 2), "x": (2, 0, 1)}
+BOUNDARIES = ("sealed", "periodic")
+PRECISIONS = {"float64": np.float64, "float32": np.float32}
+
+#: target (not limit) Reynolds and Mach numbers of the automatic body force
+RE_TARGET = 0.01
+MACH_TARGET = 0.01
+
+
+def _as_pore(pore):
+    arr = getattr(pore, "values", pore)
+    arr = np.asarray(arr)
+    if arr.ndim != 3:
+        raise InputError(f"pore image must be 3-D [z, y, x], got shape {arr.shape}")
+    if arr.dtype != np.bool_:
+        raise InputError(f"pore image must be boolean (True = pore), got dtype {arr.dtype}; "
+                         "convert labels with labels == 0 or threshold a grey image first")
+    return arr
+
+
+def hydraulic_diameter(dom, region=None):
+    """``4 V / S`` of the pore space of a boolean image (voxel units, periodic faces).
+
+    Parameters
+    ----------
+    dom : bool array
+        True = fluid.
+    region : tuple of slices, optional
+        Sub-box over which volume and faces are counted.
+
+    Returns
+    -------
+    float
+        inf when there is no fluid-solid face.
+    """
+    V = 0
+    S = 0
+    for ax in range(3):
+        d = dom != np.roll(dom, 1, axis=ax)
+        S += np.count_nonzero(d if region is None else d[region])
+    V = np.count_nonzero(dom if region is None else dom[region])
+    return math.inf if S == 0 else 4.0 * V / S
+
+
+def auto_body_force(nu, length):
+    """Body force (lu) that keeps a Poiseuille-like estimate of the flow in a pore of
+    hydraulic diameter ``length`` at Re = 0.01 and Mach = 0.01.
+
+    Estimate: mean pore velocity ``F l^2 / (32 nu)`` (pipe), peak 4x that.
+    """
+    f_re = 32.0 * nu * nu * RE_TARGET / length ** 3
+    f_ma = 8.0 * nu * MACH_TARGET * math.sqrt(1.0 / 3.0) / length ** 2
+    return min(f_re, f_ma)
+
+
+class Solver:
+    """Fluid-only D3Q19 AA-pattern solver for body-force driven permeability flows.
+
+    Parameters
+    ----------
+    pore : bool array [z, y, x]
+        True = fluid.
+    collision : {"trt", "bgk"}
+    tau : float
+        Relaxation time (> 0.5); ``nu_lu = (tau - 1/2) / 3``.
+    magic : float
+        TRT magic parameter (3/16).
+    precision : {"float64", "float32"}
+        Storage type of the distributions (deviations from rest are stored, so
+        float32 keeps k within 0.1 %); the collision is computed in float64.
+    boundary : {"sealed", "periodic"}
+        See the module docstring.
+    axis : {"z", "y", "x"}
+        Flow axis.
+    body_force_lu : float, optional
+        Body-force density along +axis, lattice units; default chosen from the
+        hydraulic diameter (:func:`auto_body_force`).
+    threads : int, optional
+        numba threads for the kernels (default: numba's setting).
+    buffer_layers : int, optional
+        Fluid layers before and after the sample (sealed only); default 4.
+
+    Attributes
+    ----------
+    n_fluid : int
+        Fluid nodes stored and updated (connected, percolating; buffers included).
+    bytes_per_update : float
+        Bytes the layout moves per fluid-node update, averaged over an even and
+        an odd step: distributions read and written (2 x 19 x itemsize) on both
+        steps, plus the 18 indices (4 or 8 bytes) read on the odd step, i.e.
+        ``38 s + 9 i`` (340 B for float64/int32, 188 B for float32/int32).
+    nbytes : int
+        Bytes of all solver arrays (distributions + index table + node positions).
+    steps_done : int
+
+    Examples
+    --------
+    >>> pore = np.ones((1, 6, 1), bool); pore[:, [0, 5], :] = False
+    >>> s = Solver(pore, boundary="periodic", axis="z", body_force_lu=1e-6)
+    >>> s.step(2000)
+    >>> round(s.permeability_lu() / ((16 + 0.5) / 12 * 4 / 6), 6)
+    1.0
+    """
+
+    def __init__(self, pore, *, collision="trt", tau=1.0, magic=3.0 / 16.0,
+                 precision="float64", boundary="sealed", axis="z", body_force_lu=None,
+                 threads=None, buffer_layers=None):
+        self.method = Method(collision, float(tau), float(magic))
+        if boundary not in BOUNDARIES:
+            raise ParameterError(f"boundary={boundary!r} is unknown; use one of {BOUNDARIES}")
+        if axis not in AXES:
+            raise ParameterError(f"axis={axis!r} is unknown; use 'z', 'y' or 'x'")
+        if precision not in PRECISIONS:
+            raise ParameterError(f"precision={precision!r} is unknown; use float64 or float32")
+        if threads is not None and int(threads) < 1:
+            raise ParameterError(f"threads={threads} must be >= 1")
+        self.threads = None if threads is None else int(threads)
+        self.boundary, self.axis, self.precision = boundary, axis, precision
+        pore = _as_pore(pore)
+        self.image_shape = pore.shape
+        self.perm = _PERM[axis]
+        samp = np.ascontiguousarray(pore.transpose(self.perm))
+        L0, L1, L2 = samp.shape
+        self.sample_shape = samp.shape
+        if boundary == "sealed":
+            nb = 4 if buffer_layers is None else int(buffer_layers)
+            if nb < 2:
+                raise ParameterError(f"buffer_layers={nb} must be >= 2")
+            dom = np.zeros((L0 + 2 * nb, L1 + 2, L2 + 2), np.bool_)
+            dom[:nb, 1:-1, 1:-1] = True
+            dom[-nb:, 1:-1, 1:-1] = True
+            dom[nb:nb + L0, 1:-1, 1:-1] = samp
+            self.offset = (nb, 1, 1)
+        else:
+            nb = 0
+            dom = samp
+            self.offset = (0, 0, 0)
+        self.buffer_layers = nb
+        self.domain_shape = dom.shape
+        s0, s1, s2 = dom.shape
+        sample_region = (slice(nb, nb + L0), slice(self.offset[1], self.offset[1] + L1),
+                         slice(self.offset[2], self.offset[2] + L2))
+        self.porosity = float(np.count_nonzero(samp)) / samp.size
+        if self.porosity == 0.0:
+            raise InputError("the pore image has no pore voxels (True = pore); check the "
+                             "segmentation or --pore-value/--threshold")
+
+        # --- fluid nodes, percolation ---
+        pos = np.flatnonzero(dom).astype(np.int64)
+        idmap = np.full(dom.shape, -1, np.int64)
+        idmap.reshape(-1)[pos] = np.arange(pos.size)
+        keep = kernels.percolating_nodes(idmap, pos, lattice.C)
+        if not keep.any():
+            raise InputError(
+                f"no pore path percolates along axis {axis} ({boundary} boundary): "
+                "the permeability is zero; check the pore image or choose another --axis")
+        removed = int(pos.size - np.count_nonzero(keep))
+        pos = pos[keep]
+        del idmap
+        dom_c = np.zeros(dom.shape, np.bool_)
+        dom_c.reshape(-1)[pos] = True
+        self.connected_porosity = float(np.count_nonzero(dom_c[sample_region])) / samp.size
+        self.removed_voxels = int(np.count_nonzero(samp)) - int(np.count_nonzero(dom_c[sample_region]))
+        if self.connected_porosity == 0.0:
+            raise InputError(f"no pore path percolates along axis {axis} through the sample")
+        self.hydraulic_diameter = hydraulic_diameter(dom_c, sample_region)
+        if self.hydraulic_diameter == math.inf:
+            raise InputError("the pore image has no solid and a periodic boundary: the "
+                             "permeability is infinite; use --boundary sealed")
+
+        self.n_fluid = N = int(pos.size)
+        self.pos = pos
+        idmap = np.full(dom.shape, -1, np.int64)
+        idmap.reshape(-1)[pos] = np.arange(N)
+        ityp = np.int32 if 19 * N < 2 ** 31 - 1 else np.int64
+        self.idx = np.empty((18, N), ityp)
+        kernels.build_table(idmap, pos, lattice.C, lattice.OPP, self.idx)
+        del idmap
+        # node ranges of each layer along the flow axis
+        self.layer_start = np.searchsorted(pos, np.arange(s0 + 1) * (s1 * s2))
+        self.sample_nodes = (int(self.layer_start[nb]), int(self.layer_start[nb + L0]))
+
+        # --- body force ---
+        ell = min(self.hydraulic_diameter, float(min(self.sample_shape[1:])) if
+                  boundary == "sealed" else float(min(self.sample_shape)))
+        ell = max(ell, 1.0)
+        self.pore_length = ell
+        if body_force_lu is None:
+            body_force_lu = auto_body_force(self.method.nu, ell)
+        body_force_lu = float(body_force_lu)
+        if not np.isfinite(body_force_lu) or body_force_lu <= 0:
+            raise ParameterError(f"body_force_lu={body_force_lu} must be positive and finite")
+        self.body_force_lu = body_force_lu
+
+        dt = PRECISIONS[precision]
+        self.f = np.empty(19 * N, dt)
+        self.reset()
+        itemsize = np.dtype(dt).itemsize
+        self.bytes_per_update = 38 * itemsize + 9 * np.dtype(ityp).itemsize
+        self.nbytes = int(self.f.nbytes + self.idx.nbytes + self.pos.nbytes + self.layer_start.nbytes)
+        self.removed_nodes = removed
+
+    # ------------------------------------------------------------------ state
+    def reset(self):
+        """Rest state in the forced sense (Guo velocity zero everywhere)."""
+        N = self.n_fluid
+        f = self.f.reshape(19, N)
+        f[:] = 0.0
+        a, b = self.sample_nodes
+        for q in range(1, 19):  # 19 directions, not a loop over nodes
+            f[q, a:b] = -1.5 * lattice.W[q] * lattice.C[q, 0] * self.body_force_lu
+        self.steps_done = 0
+
+    def _ranges(self):
+        """(n0, n1, F0) node ranges with their force (buffers carry none)."""
+        N = self.n_fluid
+        a, b = self.sample_nodes
+        F = self.body_force_lu
+        if self.boundary == "periodic":
+            return [(0, N, F)]
+        return [r for r in ((0, a, 0.0), (a, b, F), (b, N, 0.0)) if r[1] > r[0]]
+
+    def step(self, n=1):
+        """Advance ``n`` whole LB steps (collide + stream + bounce-back)."""
+        import numba
+
+        n = int(n)
+        if n < 0:
+            raise ParameterError(f"step count {n} must be >= 0")
+        if self.threads is not None:
+            old = numba.get_num_threads()
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            omp, omm = self.method.omega_plus, self.method.omega_minus
+            f, idx, N = self.f, self.idx, self.n_fluid
+            ranges = self._ranges()
+            for _ in range(n):
+                if self.steps_done % 2 == 0:
+                    for n0, n1, F in ranges:
+                        kernels.aa_even(f, N, n0, n1, omp, omm, F, 0.0, 0.0)
+                else:
+                    for n0, n1, F in ranges:
+                        kernels.aa_odd(f, idx, N, n0, n1, omp, omm, F, 0.0, 0.0)
+                self.steps_done += 1
+        finally:
+            if self.threads is not None:
+                numba.set_num_threads(old)
+
+    @property
+    def swapped(self):
+        """True after an odd number of steps (AA layout holds post-collision values)."""
+        return self.steps_done % 2 == 1
+
+    # ----------------------------------------------------------- diagnostics
+    def sums(self, n0, n1, F):
+        return kernels.moment_sums(self.f, self.n_fluid, n0, n1, self.swapped, F, 0.0, 0.0)
+
+    def diagnostics(self):
+        """Darcy velocity, pressure gradient, permeability and flow checks (lattice units).
+
+        Returns
+        -------
+        dict with ``u_darcy`` (mean over the sample volume of the flow-axis velocity,
+        solids counted as zero, Guo half-force included), ``gradient`` (driving
+        pressure gradient, body force included), ``k_lu``, ``u_max`` (largest speed
+        of any node), ``mach_max``, ``reynolds`` (pore Reynolds number
+        ``(u_darcy / connected porosity) * hydraulic diameter / nu``), ``finite``.
+        """
+        a, b = self.sample_nodes
+        F = self.body_force_lu
+        umax2 = 0.0
+        bad = 0.0
+        tot = None
+        for n0, n1, Fr in self._ranges():
+            s = self.sums(n0, n1, Fr)
+            umax2 = max(umax2, s[4])
+            bad += s[5]
+            if n0 == a:
+                tot = s
+        vol = float(np.prod(self.sample_shape))
+        u = tot[0] / vol
+        G = F
+        if self.boundary == "sealed":
+            nb, L0 = self.buffer_layers, self.sample_shape[0]
+            ls = self.layer_start
+
+            def pmean(layer):
+                n0, n1 = int(ls[layer]), int(ls[layer + 1])
+                return self.sums(n0, n1, 0.0)[3] / max(n1 - n0, 1) / 3.0
+
+            p_in = 1.5 * pmean(nb - 1) - 0.5 * pmean(nb - 2)
+            p_out = 1.5 * pmean(nb + L0) - 0.5 * pmean(nb + L0 + 1)
+            G = F + (p_in - p_out) / L0
+        nu = self.method.nu
+        k = nu * u / G if G != 0 else math.nan
+        umax = math.sqrt(umax2)
+        phi = max(self.connected_porosity, 1e-300)
+        finite = bad == 0 and math.isfinite(k) and math.isfinite(umax)
+        return {
+            "u_darcy": u,
+            "gradient": G,
+            "k_lu": k,
+            "u_max": umax,
+            "mach_max": umax * math.sqrt(3.0),
+            "reynolds": abs(u) / phi * self.pore_length / nu,
+            "finite": finite,
+        }
+
+    def permeability_lu(self):
+        """Current permeability estimate, voxel^2."""
+        return self.diagnostics()["k_lu"]
+
+    def velocity(self):
+        """Velocity field on the image grid, lattice units.
+
+        Returns
+        -------
+        numpy.ndarray, shape (3, z, y, x)
+            Components ``(u_x, u_y, u_z)`` (the project's vector convention) of
+            the Guo velocity at every voxel of the input image; solid and removed
+            (non-percolating) voxels are 0.  Buffers (sealed) are not included.
+        """
+        rho, ui = self.node_fields()
+        box = np.zeros((3,) + self.domain_shape)
+        for a in range(3):
+            box[a].reshape(-1)[self.pos] = ui[a]
+        o = self.offset
+        L = self.sample_shape
+        box = box[:, o[0]:o[0] + L[0], o[1]:o[1] + L[1], o[2]:o[2] + L[2]]
+        # internal axes -> image axes [z, y, x]
+        inv = np.argsort(self.perm)
+        img = box.transpose((0,) + tuple(1 + inv))
+        comp_of_image_axis = {self.perm[k]: k for k in range(3)}  # image axis -> internal
+        out = np.empty((3,) + self.image_shape)
+        # image axis 2 = x, 1 = y, 0 = z
+        for c, ax in enumerate((2, 1, 0)):
+            out[c] = img[comp_of_image_axis[ax]]
+        return out
+
+    def node_fields(self):
+        """Density ``rho[n]`` and velocity ``u[3, n]`` (internal axes) of every node."""
+        N = self.n_fluid
+        rho = np.empty(N)
+        u = np.empty((3, N))
+        for n0, n1, F in self._ranges():
+            kernels.node_fields(self.f, N, n0, n1, self.swapped, F, 0.0, 0.0, rho, u)
+        return rho, u
