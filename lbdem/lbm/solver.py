@@ -236,6 +236,15 @@ class Solver:
         self.bytes_per_update = 38 * itemsize + 9 * np.dtype(ityp).itemsize
         self.nbytes = int(self.f.nbytes + self.idx.nbytes + self.pos.nbytes + self.layer_start.nbytes)
         self.removed_nodes = removed
+        self._compile()
+
+    def _compile(self):
+        """Load (or compile) the kernels for this dtype before the first step, so that
+        compilation counts as setup, not as stepping time."""
+        f, idx, N = self.f, self.idx, self.n_fluid
+        kernels.aa_even(f, N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
+        kernels.aa_odd(f, idx, N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
+        kernels.moment_sums(f, N, 0, 0, False, 0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ state
     def reset(self):
