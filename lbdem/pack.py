@@ -130,7 +130,8 @@ class ParticleSource:
     grains : list, optional
         Library grain records (for the DEM level-set bodies), parallel to ``shapes``.
     segmented_positions, segmented_quaternions : arrays, optional
-        Where the library grains sat in the image (for ``insertion: as_segmented``).
+        Where each grain (in the order of :meth:`shape_ids`) sat in the image, (N, 3)
+        m and (N, 4) body -> lab (for ``insertion: as_segmented``).
     """
 
     shapes: list
@@ -275,17 +276,19 @@ def _read_library_source(path, *, density=None, count=None):
         segq.append(q)
     n = len(shapes)
     counts = np.ones(n, np.int64)
+    segpos, segq = np.array(segpos), np.array(segq)
     if count is not None:
         if count < 1:
             raise ParameterError(f"count must be >= 1, got {count}")
         counts = np.full(n, count // n, np.int64)
         counts[: count % n] += 1
+        segpos = segq = None  # grains repeat: no single segmented position each
     if density is None:
         density = _library_attr(lib, "density")
     if density is None:
         raise InputError(f"{path}: the library stores no grain density; give --density (kg/m^3)")
     return ParticleSource(shapes, counts, float(density), description=str(path), grains=grains,
-                          segmented_positions=np.array(segpos), segmented_quaternions=np.array(segq))
+                          segmented_positions=segpos, segmented_quaternions=segq)
 
 
 def _library_attr(lib, name):

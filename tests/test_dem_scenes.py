@@ -119,3 +119,128 @@ def test_insertion_sites_never_overlap_and_fit_container():
     assert ins.due(0.21, v)             # interval over
     sids, pos2, _ = ins.next_group(0.21, pos, sids)
     assert pos2[:, 2].min() - 0.5e-3 >= pos[:, 2].max() + 0.5e-3 - 1e-12  # above the bed top
+
+
+# --------------------------------------------------------------------------- scenes (engine)
+def _spheres(n, d=D, density=RHO_P):
+    from lbdem.pack import ParticleSource
+
+    return ParticleSource([{"kind": "sphere", "radius": d / 2}], np.array([n]), density)
+
+
+def _hindered(N, phi, U_fraction, cell=4.0, t_max=0.04):
+    """Mean grain velocity of a suspension settling in a periodic box against a plug flow."""
+    from lbdem.pack import pack
+
+    ut = drag.terminal_velocity(RHO_P, RHO_F, MU, D)
+    n = ref.richardson_zaki_n(RHO_F * ut * D / MU)
+    L = (N * math.pi * D**3 / 6 / phi) ** (1 / 3)
+    U = U_fraction * ut * (1 - phi) ** n
+    cfg = {"container": {"kind": "periodic", "size": [L, L, L]},
+           "insertion": {"mode": "rain", "gap": 0.0, "jitter": 0.1},
+           "stop": {"t_max": t_max, "ke_rel": 0.0, "speed_rel": 0.0}, "output": {"interval": t_max / 20},
+           "plug": {"superficial_velocity": U, "fluid_density": RHO_F, "viscosity": MU, "voidage_cell": cell}}
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        p = pack(_spheres(N), "plug", cfg, progress=False)
+    t = p.frames["time"]
+    v = float(np.mean(np.nanmean(p.frames["velocity"][:, :, 2], axis=1)[t > 0.5 * t_max]))
+    return p, v, U, ut, n, w
+
+
+def test_single_grain_settles_at_schiller_naumann_terminal_velocity():
+    # dilute: one grain in a box of 20 d; tau_p = 1.4 ms, 40 ms of settling
+    p, v, U, ut, n, _ = _hindered(1, 6.5e-5, 0.5, cell=10.0)
+    assert p.settings["scene"] == "plug"
+    assert U - v == pytest.approx(ut, rel=0.01)  # slip = terminal velocity
+
+
+def test_suspension_follows_richardson_zaki():
+    """27 spheres at solid fraction 0.2 settle against a plug flow at eps (u_f - v) = U_t eps^n."""
+    p, v, U, ut, n, w = _hindered(27, 0.2, 0.5)
+    eps = 0.8
+    slip = eps * (U / eps - v)
+    assert slip / (ut * eps**n) == pytest.approx(1.0, abs=0.10)
+    # a suspension is above minimum fluidisation: the scene says so
+    assert any(issubclass(x.category, drag.FluidisationWarning) for x in w)
+    assert p.settings["u_mf"] == pytest.approx(ref.u_mf(RHO_F, RHO_P, MU, D))
+
+
+def test_vacuum_pour_settles_with_small_overlap_and_writes_frames(tmp_path):
+    from lbdem.pack import read_packing, voxelise, write_packing
+
+    cfg = {"container": {"kind": "box", "size": [4 * D, 4 * D], "periodic_lateral": True},
+           "insertion": {"group_size": 10}, "output": {"interval": 0.05}, "stop": {"t_max": 3.0}}
+    from lbdem.pack import pack
+
+    p = pack(_spheres(30), "vacuum", cfg, seed=5, progress=False)
+    s = p.settings
+    assert s["stop_reason"] == "at rest" and s["groups"] == 3 and p.n_particles == 30
+    # default stiffness: settled-bed overlap below 0.5 % of d (issue 5)
+    assert s["final_max_overlap_over_d"] < 0.005
+    assert np.all(np.linalg.norm(p.velocity, axis=1) < 0.01 * math.sqrt(9.81 * D))
+    assert p.position[:, 2].min() > 0.5 * D * (1 - 0.005)
+    f = p.frames
+    assert np.all(np.diff(f["count"]) >= 0) and f["count"][-1] == 30
+    assert np.allclose(np.diff(f["time"][:-1]), 0.05, atol=s["dt"] * 1.01 + 2e-3)
+    write_packing(tmp_path / "p.h5", p)
+    q = read_packing(tmp_path / "p.h5")
+    assert np.array_equal(q.position, p.position) and q.settings["stop_reason"] == "at rest"
+    ds = voxelise(q, D / 20)
+    # 30 spheres of 1 mm in a 4 mm x 4 mm periodic column: solid = their volume
+    solid = (~ds["pore"].values & ds["sample"].values).sum() * (D / 20) ** 3
+    assert solid == pytest.approx(30 * math.pi * D**3 / 6, rel=0.01)
+
+
+def test_segmented_overlaps_are_separated_not_launched():
+    from lbdem.pack import ParticleSource, pack
+
+    # 8 grains "as segmented": a 2x2x2 cluster overlapping by 4 % of d, resting on the floor
+    s = 0.96 * D
+    g = np.array([[x, y, z] for x in (0, s) for y in (0, s) for z in (0, s)]) + [1.5 * D, 1.5 * D, 0.5 * D]
+    src = ParticleSource([{"kind": "sphere", "radius": D / 2}], np.array([8]), RHO_P,
+                         segmented_positions=g, segmented_quaternions=np.tile([1.0, 0, 0, 0], (8, 1)))
+    cfg = {"container": {"kind": "box", "size": [4 * D, 4 * D]}, "insertion": {"mode": "as_segmented", "group_size": 8},
+           "output": {"interval": 0.002}, "stop": {"t_max": 1.0}}
+    p = pack(src, "vacuum", cfg, progress=False)
+    sep = p.settings["separation"][0]
+    assert sep["initial_overlap"] > 0.03 * D and sep["final_overlap"] < 0.005 * D
+    # never launched: no grain ever faster than free fall from the top of the cluster
+    vmax = np.nanmax(np.linalg.norm(p.frames["velocity"], axis=2))
+    assert vmax < math.sqrt(2 * 9.81 * (s + 0.01 * D))
+    assert p.settings["stop_reason"] == "at rest"
+
+
+def test_config_defaults_file_matches_and_unknown_keys_refused():
+    from pathlib import Path
+
+    import yaml
+
+    from lbdem.dem.scenes import DEFAULTS, merge_config
+
+    root = Path(__file__).resolve().parents[1]
+    assert yaml.safe_load((root / "config/dem_default.yaml").read_text()) == DEFAULTS
+    with pytest.raises(ParameterError, match="frction"):
+        merge_config({"material": {"frction": 0.5}})
+
+
+def test_cli_pack_voxelise_and_fluid_hook(tmp_path, capsys):
+    from lbdem import cli
+    from lbdem.io import read_stack
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("density: 2500\nparticles:\n  - {shape: sphere, diameter: 1.0e-3, count: 10}\n")
+    rc = cli.main(["pack", str(spec), "--scene", "vacuum", "--out", str(tmp_path / "p.h5"),
+                   "--container", "box", "--size", "4e-3", "4e-3", "--periodic-lateral", "--seed", "2",
+                   "--t-max", "2", "--quiet"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "10 grains, " in out and "max overlap" in out
+    rc = cli.main(["voxelise", str(tmp_path / "p.h5"), "--voxel-size", "1e-4", "--out", str(tmp_path / "bed.nc")])
+    out = capsys.readouterr().out
+    assert rc == 0 and "porosity" in out
+    pore = read_stack(tmp_path / "bed.nc", dataset="pore")
+    assert pore.dtype == bool and pore.attrs["voxel_size"][0] == pytest.approx(1e-4)
+    rc = cli.main(["pack", str(spec), "--scene", "fluid", "--out", str(tmp_path / "f.h5")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "coupling" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "f.h5").exists()

@@ -277,8 +277,11 @@ def separate_overlaps(sim, *, tol, max_steps=20000, check_every=50, gravity_off=
     """
     restore = gravity_off(sim) if gravity_off else None
     try:
+        sim.step(1)  # contacts are only known after a step
+        sim.velocities = 0.0
+        sim.omegas = 0.0
         ov0 = float(sim.max_overlap())
-        steps = 0
+        steps = 1
         ov = ov0
         while ov > tol and steps < max_steps:
             for _ in range(check_every):

@@ -287,8 +287,12 @@ def _inserter(source, cfg, container, rng):
     sids = source.shape_ids()
     segp = segq = None
     if ins["mode"] == "as_segmented":
-        segp = source.segmented_positions[sids] if source.segmented_positions is not None else None
-        segq = source.segmented_quaternions[sids] if source.segmented_quaternions is not None else None
+        segp, segq = source.segmented_positions, source.segmented_quaternions
+        if segp is None or len(segp) != source.n_particles:
+            raise ParameterError("insertion mode as_segmented needs one segmented position per grain "
+                                 "(a grain library packed with each grain once, no --count)")
+        if segq is None:
+            segq = np.tile([1.0, 0.0, 0.0, 0.0], (len(segp), 1))
     else:
         sids = rng.permutation(sids)
     return Inserter(sids, source.bounding_radii(), container, mode=ins["mode"], group_size=ins["group_size"],
