@@ -71,15 +71,17 @@ def main(argv=None):
     # --- sphere beds -------------------------------------------------------
     lines += ["", "## Sphere beds in a 10 mm cylinder (default size)", "",
               "Porosity = pore voxels / voxels inside the container over the imaged window "
-              "(which starts 2 d above the floor and ends >= 3 d below the free surface).", "",
+              "(which starts 2 d above the floor and ends below the bed's free surface by the margin shown: "
+              "the top of the highest sphere minus the window top, in d).", "",
               "| case | d/D | image (z, y, x) | voxels per d | spheres packed | porosity per seed | "
-              "mean | Benyahia-O'Neill | mean - BO | median time (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "mean | Benyahia-O'Neill | mean - BO | top margin (d) | median time (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in ("sphere-bed-A", "sphere-bed-B", "sphere-bed-C"):
-        ps, ts = [], []
+        ps, ts, ms = [], [], []
         for k in range(rep):
             t, (st, tr) = _time(lambda: data_synth.make_case(name, seed=k))
             ps.append(tr.attrs["porosity"])
+            ms.append(tr.attrs["bed_top_margin_over_d"])
             ts.append(t)
             print(name, k, f"{t:.1f} s", ps[-1], flush=True)
         a = tr.attrs
@@ -88,6 +90,7 @@ def main(argv=None):
         lines.append(f"| {name} | {a['d_over_D']:.2f} | {' x '.join(map(str, st.shape))} | "
                      f"{a['voxels_per_diameter']:.0f} | {a['n_spheres_packed']} | "
                      f"{', '.join(f'{p:.4f}' for p in ps)} | {m:.4f} | {bo:.4f} | {m - bo:+.4f} | "
+                     f"{min(ms):.1f} | "
                      f"{statistics.median(ts):.1f} |")
     lines += ["", "Packing: gravity-biased overlap relaxation (frictionless, Gauss-Seidel, cell list), "
               "radii inflated 0.5 % while packing, so the spheres keep a gap >= 0.5 % of r.", ""]

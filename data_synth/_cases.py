@@ -230,6 +230,7 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
                          f"{case.below_d:g} d above the floor, bed packed to {info['bed_top_z']:.6g} m",
         }
         geo.update(info)
+        geo["bed_top_margin_over_d"] = (info["bed_top_z"] - window * dx) / case.d
         del inside
     elif isinstance(case, FinneyCase):
         if porosity is not None:
@@ -250,7 +251,7 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
             "volume_in_image": sph["volume_in_image"],
             "orientation": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
         }
-        axis, edge = None, None
+        axis, edge = ((side - 1) / 2, (side - 1) / 2), 0.5 * np.hypot(side, side)
         por = float(np.count_nonzero(labels == 0) / labels.size)
         geo = {
             "container_kind": "none",
@@ -276,7 +277,7 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
         prog.update(1, stage="grains")
         labels, grains, info = sand_pack(case, side, dx, target, rng)
         n = len(grains["volume"])
-        axis, edge = None, None
+        axis, edge = ((side - 1) / 2, (side - 1) / 2), 0.5 * np.hypot(side, side)
         por = float(np.count_nonzero(labels == 0) / labels.size)
         geo = {
             "container_kind": "none",

@@ -259,11 +259,12 @@ def _sweep_periodic(pos, rad, L, cell, nc):
         cx = c % nc[0]
         cy = (c // nc[0]) % nc[1]
         cz = c // (nc[0] * nc[1])
-        for dz in range(-1, 2):
+        # with fewer than 3 cells along an axis, visit each neighbour cell once
+        for dz in range(-1 if nc[2] >= 3 else 0, 2 if nc[2] >= 2 else 1):
             z = (cz + dz) % nc[2]
-            for dy in range(-1, 2):
+            for dy in range(-1 if nc[1] >= 3 else 0, 2 if nc[1] >= 2 else 1):
                 y = (cy + dy) % nc[1]
-                for dx in range(-1, 2):
+                for dx in range(-1 if nc[0] >= 3 else 0, 2 if nc[0] >= 2 else 1):
                     x = (cx + dx) % nc[0]
                     cc = (z * nc[1] + y) * nc[0] + x
                     for k in range(start[cc], start[cc + 1]):
@@ -323,8 +324,6 @@ def pack_periodic(radii, box, rng, *, n_max=400, tol=1e-3):
     pos = rng.random((n, 3)) * L
     cell = 2.0 * rad.max()
     nc = np.maximum(np.floor(L / cell), 1).astype(np.int64)
-    if np.any(nc < 3):
-        raise ParameterError(f"pack_periodic: box {tuple(L)} must be at least 6 largest radii per side")
     cellv = float(np.min(L / nc))
     sweeps, maxov = _pack_periodic_loop(pos, rad, L, cellv, nc, n_max, tol * rad.mean())
     return pos, {"sweeps": int(sweeps), "max_overlap": float(maxov / rad.mean())}
