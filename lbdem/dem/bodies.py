@@ -144,10 +144,11 @@ def default_normal_load(density, size, bed_height, gravity):
     """Largest contact force expected in a settled bed, N.
 
     The vertical stress at the bottom of a bed of height H and solid fraction 0.6 is
-    ``sigma = 0.6 rho g H``; a grain of size d carries it over ``d^2`` and force
-    chains concentrate it by about 3 (the largest contact forces of a static pack
-    are ~3 times the mean), so ``F_max = 1.8 rho g H d^2``.  Wall friction (Janssen)
-    only lowers the load, so this is conservative.
+    ``sigma = 0.6 rho g H``, carried over ``d^2`` per grain: a mean load of order
+    ``0.6 rho g H d^2``.  Force chains concentrate it: in a pour of 1,000 spheres
+    (d = 1 mm, 10 d x 10 d box, H from solid fraction 0.6) the largest settled contact
+    force (at the floor) was ``3.2 rho g H d^2``; the default takes
+    ``F_max = 3.6 rho g H d^2``.  Wall friction (Janssen) only lowers the load.
 
     Parameters
     ----------
@@ -158,7 +159,7 @@ def default_normal_load(density, size, bed_height, gravity):
     gravity : float, m/s^2 (magnitude)
     """
     g = max(abs(gravity), 1e-12)
-    return 1.8 * density * g * max(bed_height, size) * size * size
+    return 3.6 * density * g * max(bed_height, size) * size * size
 
 
 #: target largest overlap of the default stiffness, as a fraction of the grain size

@@ -43,8 +43,8 @@ Initially overlapping bodies
 A contact first detected with ``delta > delta_cap`` (``delta_cap`` = ``cap_frac``
 (default 0.02) times the smaller body size; an impact first detected at ``v dt`` is
 far below it) is an *initial overlap*: its elastic force is held at ``F_el(delta_cap)``
-and its dashpot is critical (``2 sqrt(m* S(delta_cap))``) until ``delta`` has fallen
-below ``delta_cap``.  The two bodies then separate at a normal speed of at most
+and its dashpot is critical (``2 sqrt(m* S)``) until the two bodies have separated
+(the contact ends).  They separate at a relative normal speed of at most
 ``F_el(delta_cap) / (2 sqrt(m* S(delta_cap)))`` (= ``delta_cap sqrt(k_n / m*) / 2``
 for the linear law; for Hertz ``delta_cap sqrt(S(delta_cap) / m*) / 3``), instead of
 being launched with the stored elastic energy.
@@ -584,11 +584,9 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
     fl = flag[row]
     if fl == 0:
         fl = 2 if delta > dcap else 1
-    elif fl == 2 and delta <= dcap:
-        fl = 1
     flag[row] = fl
     de = delta
-    if fl == 2:
+    if fl == 2 and delta > dcap:
         de = dcap
     if P[P_LAW] == LAW_LINEAR:
         kn = P[P_KN]
@@ -604,7 +602,8 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
         energy = 8.0 / 15.0 * es * sq * de * de
         kt = 8.0 * P[P_GS] * math.sqrt(reff * delta)
     if fl == 2:
-        energy += fel * (delta - dcap)
+        if delta > dcap:
+            energy += fel * (delta - dcap)
         cn = 2.0 * math.sqrt(meff * S)
     else:
         cn = P[P_DAMP] * math.sqrt(meff * S)
@@ -735,13 +734,16 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
         for p in range(start[i], start[i + 1]):
             j = pj[p]
             sj = sid[j]
-            d2 = 0.0
-            for a in range(3):
-                xj[a] = xi[a] + min_image(x[j, a] - xi[a], length[a], periodic[a])
-                d2 += (xj[a] - xi[a]) ** 2
+            ex = min_image(x[j, 0] - xi[0], length[0], periodic[0])
+            ey = min_image(x[j, 1] - xi[1], length[1], periodic[1])
+            ez = min_image(x[j, 2] - xi[2], length[2], periodic[2])
+            d2 = ex * ex + ey * ey + ez * ez
             rb = sbound[si] + sbound[sj]
             delta = 0.0
             if d2 < rb * rb:
+                xj[0] = xi[0] + ex
+                xj[1] = xi[1] + ey
+                xj[2] = xi[2] + ez
                 delta, nx, ny, nz, cx, cy, cz, ne = pair_geometry(
                     si, xi, q[i], sj, xj, q[j], stype, srad, sbound, scyl, node_off, nodes,
                     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data)

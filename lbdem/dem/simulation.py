@@ -343,6 +343,8 @@ class Simulation:
     def velocities(self, value):
         self._v[:] = value
         self._reset_energy_baseline()
+        if getattr(self, "_forces_valid", False):
+            self._take_baseline()
 
     @property
     def omegas(self):
@@ -356,6 +358,8 @@ class Simulation:
         self._Lb[:] = self._inertia * np.einsum("nji,nj->ni", R, om)
         self._w[:] = om
         self._reset_energy_baseline()
+        if getattr(self, "_forces_valid", False):
+            self._take_baseline()
 
     @property
     def shape_ids(self):
@@ -505,6 +509,20 @@ class Simulation:
                     self._whist, self._wflag, self._wdelta, self._wE, self._nev, Fext, Text, P,
                     self.shape_table, self._walls)
         self._forces_valid = True
+        if self._baseline_pending:
+            self._take_baseline()
+
+    def compute_forces(self):
+        """Evaluate contact, wall, gravity and external forces at the present state
+        without moving anything (results in :attr:`forces`, :attr:`torques`; contact
+        overlaps in :meth:`contacts`)."""
+        if self.n == 0:
+            return
+        if self._need_rebuild:
+            self._rebuild()
+        Fext, Text = self._external()
+        self._compute_forces(Fext, Text)
+        self._skip_first = False
 
     def _external(self):
         N = self.n
@@ -519,9 +537,12 @@ class Simulation:
         return F, T
 
     def _set_threads(self):
+        """Set numba's thread count for this simulation; returns the previous count."""
+        import numba
+        old = numba.get_num_threads()
         if self.threads is not None:
-            import numba
             numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))
+        return old
 
     def step(self, n=1):
         """Advance ``n`` time steps."""
@@ -529,7 +550,14 @@ class Simulation:
         if self.n == 0 or n <= 0:
             self.time += max(n, 0) * self.dt
             return
-        self._set_threads()
+        old_threads = self._set_threads()
+        try:
+            self._step(n)
+        finally:
+            import numba
+            numba.set_num_threads(old_threads)
+
+    def _step(self, n):
         t0 = _time.perf_counter()
         left = n
         while left > 0:
@@ -538,7 +566,8 @@ class Simulation:
             else:
                 chunk = min(left, self.check_interval - self._since_check)
             Fext, Text = self._external()
-            self._work += self._advance(chunk, Fext, Text)
+            wk = self._advance(chunk, Fext, Text)
+            self._work += wk
             left -= chunk
             self.time += chunk * self.dt
             self.stats["steps"] += chunk
@@ -551,11 +580,20 @@ class Simulation:
         self.stats["wall_seconds"] += _time.perf_counter() - t0
 
     def _reset_energy_baseline(self):
+        # the baseline is taken once the forces (and elastic energies) of the new state
+        # have been evaluated, see _compute_forces
         self._work = 0.0
         self._since_check = 0
-        e = self.kinetic_energy() + self.elastic_energy() if hasattr(self, "_pE") else 0.0
+        self._baseline_pending = True
+        self._E0 = 0.0
+        self._Escale = 0.0
+
+    def _take_baseline(self):
+        e = self.kinetic_energy() + self.elastic_energy()
+        self._work = 0.0
         self._E0 = e
         self._Escale = e
+        self._baseline_pending = False
 
     def check_stability(self):
         """Raise StabilityError on NaN or on energy growth beyond the work put in."""
@@ -563,6 +601,9 @@ class Simulation:
             raise StabilityError(
                 f"DEM state became NaN/Inf at t={self.time:.4g} s with dt={self.dt:.3g} s and "
                 f"{self._stiffness_text}; reduce dt (dt_critical={self.dt_critical:.3g} s)")
+        if self._baseline_pending:
+            self._take_baseline()
+            return
         E = self.kinetic_energy() + self.elastic_energy()
         self._Escale = max(self._Escale, E, abs(self._work))
         excess = E - self._work - self._E0
