@@ -133,6 +133,22 @@ def test_sphere_bed_a_truth_consistent(bed_a):
     assert truth.attrs["scan_cupping"] == 0.10 and truth.attrs["scan_level_wall"] == 40000
 
 
+def test_sphere_bed_a_radial_profile_has_wall_structure(bed_a):
+    # validation.md 5: eps = 1 at the wall, first minimum ~0.5 d from it
+    from lbdem.analysis import porosity_profiles, radial_first_minimum
+
+    stack, truth = bed_a
+    a = truth.attrs
+    lab = truth["labels"].values
+    cyl = {"centre_x": a["container_centre_xy"][0], "centre_y": a["container_centre_xy"][1],
+           "radius": a["container_inner_radius"]}
+    prof = porosity_profiles(lab == 0, a["voxel_size"], sample=lab >= 0, cylinder=cyl,
+                             grain_diameter=a["sphere_diameter"])
+    assert prof.attrs["mean_porosity"] == pytest.approx(a["porosity"], abs=1e-9)
+    assert 0.4 <= radial_first_minimum(prof, a["sphere_diameter"]) <= 0.6
+    assert float(prof["porosity_r"][0]) > 0.85
+
+
 def test_sphere_bed_small_size_and_determinism():
     a1, t1 = data_synth.make_case("sphere-bed-A", seed=3, size=40)
     a2, t2 = data_synth.make_case("sphere-bed-A", seed=3, size=40)
