@@ -182,6 +182,7 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
     case = _case(name)
     seed = int(seed)
     kw = _scan_kwargs(scan)
+    _scan.scan_settings(kw.get("levels"), kw["sigma"], kw["cnr"], kw["cupping"], kw["rings"])  # fail fast
     rng = np.random.default_rng([seed, 20261213])  # geometry stream
     rng_scan = np.random.default_rng([seed, 7])  # scan stream (noise, rings)
     prog = Progress(f"synth {name}", total=3, enabled=progress, interval=0.0)

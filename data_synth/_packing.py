@@ -149,7 +149,7 @@ def _pack_cylinder_loop(pos, rad, R, g0, n_grav, n_relax_max, tol, lo, cell, nc,
         _sweep_cylinder(pos, rad, R, g, lo, cell, nc, bias, 0.1 * tol)
     maxov = 0.0
     for it in range(n_relax_max):
-        maxov = _sweep_cylinder(pos, rad, R, 0.0, lo, cell, nc, 1.0, 0.1 * tol)
+        maxov = _sweep_cylinder(pos, rad, R, 0.0, lo, cell, nc, bias, 0.1 * tol)
         if maxov < tol:
             return it + 1, maxov
     return n_relax_max, maxov

@@ -321,3 +321,15 @@ def test_sand_determinism_and_errors(sand):
     assert np.array_equal(truth["centre"].values, t2["centre"].values)
     with pytest.raises(ParameterError, match="porosity"):
         data_synth.make_case("sand-250", size=32, porosity=0.9)
+
+
+def test_cli_user_errors_exit_2_with_one_line(tmp_path, capsys):
+    from lbdem.cli import main
+
+    rc = main(["synth", "--case", "sphere-bed-A", "--out", str(tmp_path), "--porosity", "0.3"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "porosity" in err[0]
+    rc = main(["synth", "--case", "sand-250", "--out", str(tmp_path), "--size", "32", "--cnr", "-1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "cnr" in err[-1]
+    assert not (tmp_path / "stack.tif").exists()

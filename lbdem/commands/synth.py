@@ -22,7 +22,7 @@ def add_arguments(parser):
                              "the container (the voxel size in m follows); default: the case's")
     parser.add_argument("--porosity", type=float, default=None, metavar="P",
                         help="sand cases: target porosity (pore volume / sample volume, "
-                             "dimensionless, default 0.40)")
+                             "dimensionless; 0.40 when not given)")
     g = parser.add_argument_group("scan (forward model)")
     g.add_argument("--sigma", type=float, default=1.0,
                    help="Gaussian point-spread sigma, in voxels")
