@@ -247,9 +247,47 @@ def body_sdf(s, px, py, pz, stype, srad, scyl, sdf_off, sdf_dims, sdf_org, sdf_h
                     sdf_h[s, 0], sdf_h[s, 1], sdf_h[s, 2], px, py, pz)
 
 
+@njit(cache=True, inline="always")
+def _central_to_lab(R, sw, px, py, pz, sxx, syy, szz, sxy, sxz, syz, m2, off):
+    """Central second moment of the penetrating nodes (weights w, body frame sums)
+    divided by the weight, rotated to the lab: ``m2[off:off+6] = (xx, yy, zz, xy, xz, yz)``."""
+    mx = px / sw
+    my = py / sw
+    mz = pz / sw
+    cxx = sxx / sw - mx * mx
+    cyy = syy / sw - my * my
+    czz = szz / sw - mz * mz
+    cxy = sxy / sw - mx * my
+    cxz = sxz / sw - mx * mz
+    cyz = syz / sw - my * mz
+    # C_lab = R C R^T
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    a0 = r00 * cxx + r01 * cxy + r02 * cxz
+    a1 = r00 * cxy + r01 * cyy + r02 * cyz
+    a2 = r00 * cxz + r01 * cyz + r02 * czz
+    b0 = r10 * cxx + r11 * cxy + r12 * cxz
+    b1 = r10 * cxy + r11 * cyy + r12 * cyz
+    b2 = r10 * cxz + r11 * cyz + r12 * czz
+    c0 = r20 * cxx + r21 * cxy + r22 * cxz
+    c1 = r20 * cxy + r21 * cyy + r22 * cyz
+    c2 = r20 * cxz + r21 * cyz + r22 * czz
+    m2[off + 0] = a0 * r00 + a1 * r01 + a2 * r02
+    m2[off + 1] = b0 * r10 + b1 * r11 + b2 * r12
+    m2[off + 2] = c0 * r20 + c1 * r21 + c2 * r22
+    m2[off + 3] = a0 * r10 + a1 * r11 + a2 * r12
+    m2[off + 4] = a0 * r20 + a1 * r21 + a2 * r22
+    m2[off + 5] = b0 * r20 + b1 * r21 + b2 * r22
+
+
+@njit(cache=True, inline="always")
+def _zero6(m2, off):
+    for c in range(6):
+        m2[off + c] = 0.0
+
+
 @njit(cache=True)
 def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, nodes,
-               sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data):
+               sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2, off):
     """Nodes of body A (shape ``sa``) against the signed distance of body B.
 
     Returns ``(dmax, sw, nx, ny, nz, px, py, pz, nevals)``: the deepest penetration,
@@ -283,6 +321,12 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
     pxs = 0.0
     pys = 0.0
     pzs = 0.0
+    sxx = 0.0
+    syy = 0.0
+    szz = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syz = 0.0
     n0 = node_off[sa]
     n1 = node_off[sa + 1]
     for k in range(n0, n1):
@@ -312,9 +356,17 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
             pxs += w * px
             pys += w * py
             pzs += w * pz
+            sxx += w * px * px
+            syy += w * py * py
+            szz += w * pz * pz
+            sxy += w * px * py
+            sxz += w * px * pz
+            syz += w * py * pz
     nev = n1 - n0
     if sw == 0.0:
+        _zero6(m2, off)
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nev
+    _central_to_lab(Rb, sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz, syz, m2, off)
     # to lab: vectors R_b v, points x_b + R_b p
     lgx = Rb[0] * gxs + Rb[1] * gys + Rb[2] * gzs
     lgy = Rb[3] * gxs + Rb[4] * gys + Rb[5] * gzs
@@ -326,7 +378,7 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
 
 
 @njit(cache=True)
-def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes):
+def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes, m2, off):
     """Nodes of body A against a sphere (centre xs, radius rs); as :func:`nodes_into`
     but the weighted normal is ``-grad phi_sphere`` (pointing from A into the sphere
     is +grad; we return the direction from the sphere towards A)."""
@@ -346,6 +398,12 @@ def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes):
     pxs = 0.0
     pys = 0.0
     pzs = 0.0
+    sxx = 0.0
+    syy = 0.0
+    szz = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syz = 0.0
     n0 = node_off[sa]
     n1 = node_off[sa + 1]
     for k in range(n0, n1):
@@ -367,12 +425,23 @@ def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes):
         gxs += w * ax
         gys += w * ay
         gzs += w * az
-        pxs += w * nodes[k, 0]
-        pys += w * nodes[k, 1]
-        pzs += w * nodes[k, 2]
+        qx = nodes[k, 0]
+        qy = nodes[k, 1]
+        qz = nodes[k, 2]
+        pxs += w * qx
+        pys += w * qy
+        pzs += w * qz
+        sxx += w * qx * qx
+        syy += w * qy * qy
+        szz += w * qz * qz
+        sxy += w * qx * qy
+        sxz += w * qx * qz
+        syz += w * qy * qz
     nev = n1 - n0
     if sw == 0.0:
+        _zero6(m2, off)
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nev
+    _central_to_lab(Ra, sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz, syz, m2, off)
     lgx = Ra[0] * gxs + Ra[1] * gys + Ra[2] * gzs
     lgy = Ra[3] * gxs + Ra[4] * gys + Ra[5] * gzs
     lgz = Ra[6] * gxs + Ra[7] * gys + Ra[8] * gzs
@@ -384,14 +453,17 @@ def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes):
 
 @njit(cache=True)
 def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, nodes,
-                  sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data):
+                  sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2):
     """Narrow phase of bodies i and j (``xj`` = periodic image nearest to ``xi``).
 
     Returns ``(delta, nx, ny, nz, cx, cy, cz, nevals)`` with n from j to i;
-    ``delta <= 0``: no contact.
+    ``delta <= 0``: no contact.  ``m2[0:6]`` receives the penetration-weighted
+    central second moment of the contact patch (m^2, lab; zero for point contacts),
+    used by the patch dashpot.
     """
     ti = stype[si]
     tj = stype[sj]
+    _zero6(m2, 0)
     if ti == 0 and tj == 0:
         dx = xi[0] - xj[0]
         dy = xi[1] - xj[1]
@@ -408,9 +480,9 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
     if (ti == 0 and tj == 1) or (ti == 1 and tj == 0):
         # sphere-cylinder, analytic
         if ti == 0:
-            xs, sc, xc, qc, sign = xi, si, xj, qj, 1.0
+            xs, sc, xc, qc, sign = xi, sj, xj, qj, 1.0
         else:
-            xs, sc, xc, qc, sign = xj, sj, xi, qi, -1.0
+            xs, sc, xc, qc, sign = xj, si, xi, qi, -1.0
         ss = si if ti == 0 else sj
         R = quat_matrix(qc[0], qc[1], qc[2], qc[3])
         dx = xs[0] - xc[0]
@@ -436,10 +508,10 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
     if ti == 0 or tj == 0:
         # sphere against a level set: nodes of the level set in the sphere
         if ti == 0:
-            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(sj, xj, qj, xi, srad[si], node_off, nodes)
+            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(sj, xj, qj, xi, srad[si], node_off, nodes, m2, 0)
             sign = -1.0  # returned normal points from the sphere (i) to j
         else:
-            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(si, xi, qi, xj, srad[sj], node_off, nodes)
+            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(si, xi, qi, xj, srad[sj], node_off, nodes, m2, 0)
             sign = 1.0
         if sw == 0.0:
             return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], nev
@@ -450,10 +522,10 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
     # node-based, both ways (symmetrised master/slave)
     d1, w1, g1x, g1y, g1z, p1x, p1y, p1z, ne1 = nodes_into(si, xi, qi, sj, xj, qj, sbound, stype, srad, scyl,
                                                            node_off, nodes, sdf_off, sdf_dims, sdf_org,
-                                                           sdf_h, sdf_data)
+                                                           sdf_h, sdf_data, m2, 0)
     d2, w2, g2x, g2y, g2z, p2x, p2y, p2z, ne2 = nodes_into(sj, xj, qj, si, xi, qi, sbound, stype, srad, scyl,
                                                            node_off, nodes, sdf_off, sdf_dims, sdf_org,
-                                                           sdf_h, sdf_data)
+                                                           sdf_h, sdf_data, m2, 6)
     sw = w1 + w2
     if sw == 0.0:
         return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], ne1 + ne2
@@ -464,15 +536,34 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
     if g == 0.0:
         return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], ne1 + ne2
     delta = d1 if d1 > d2 else d2
+    # combined central moment about the common centroid
+    cx = (p1x + p2x) / sw
+    cy = (p1y + p2y) / sw
+    cz = (p1z + p2z) / sw
+    f1 = w1 / sw
+    f2 = w2 / sw
+    e1x = p1x / w1 - cx if w1 > 0.0 else 0.0
+    e1y = p1y / w1 - cy if w1 > 0.0 else 0.0
+    e1z = p1z / w1 - cz if w1 > 0.0 else 0.0
+    e2x = p2x / w2 - cx if w2 > 0.0 else 0.0
+    e2y = p2y / w2 - cy if w2 > 0.0 else 0.0
+    e2z = p2z / w2 - cz if w2 > 0.0 else 0.0
+    m2[0] = f1 * (m2[0] + e1x * e1x) + f2 * (m2[6] + e2x * e2x)
+    m2[1] = f1 * (m2[1] + e1y * e1y) + f2 * (m2[7] + e2y * e2y)
+    m2[2] = f1 * (m2[2] + e1z * e1z) + f2 * (m2[8] + e2z * e2z)
+    m2[3] = f1 * (m2[3] + e1x * e1y) + f2 * (m2[9] + e2x * e2y)
+    m2[4] = f1 * (m2[4] + e1x * e1z) + f2 * (m2[10] + e2x * e2z)
+    m2[5] = f1 * (m2[5] + e1y * e1z) + f2 * (m2[11] + e2y * e2z)
     return (delta, nx / g, ny / g, nz / g, (p1x + p2x) / sw, (p1y + p2y) / sw, (p1z + p2z) / sw,
             ne1 + ne2)
 
 
 @njit(cache=True)
-def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes):
+def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes, m2):
     """Narrow phase of a body against a wall; returns ``(delta, n, x_c, nevals)``
-    with n pointing from the wall into the container."""
+    with n pointing from the wall into the container (patch moment in ``m2``)."""
     t = stype[s]
+    _zero6(m2, 0)
     if wt == 0:
         dist = (x[0] - wpx) * wnx + (x[1] - wpy) * wny + (x[2] - wpz) * wnz
         if dist >= sbound[s]:
@@ -490,20 +581,36 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
         pxs = 0.0
         pys = 0.0
         pzs = 0.0
+        sxx = 0.0
+        syy = 0.0
+        szz = 0.0
+        sxy = 0.0
+        sxz = 0.0
+        syz = 0.0
         n0 = node_off[s]
         n1 = node_off[s + 1]
         for k in range(n0, n1):
-            d = dist + bx * nodes[k, 0] + by * nodes[k, 1] + bz * nodes[k, 2]
+            qx = nodes[k, 0]
+            qy = nodes[k, 1]
+            qz = nodes[k, 2]
+            d = dist + bx * qx + by * qy + bz * qz
             if d < 0.0:
                 w = -d
                 if w > dmax:
                     dmax = w
                 sw += w
-                pxs += w * nodes[k, 0]
-                pys += w * nodes[k, 1]
-                pzs += w * nodes[k, 2]
+                pxs += w * qx
+                pys += w * qy
+                pzs += w * qz
+                sxx += w * qx * qx
+                syy += w * qy * qy
+                szz += w * qz * qz
+                sxy += w * qx * qy
+                sxz += w * qx * qz
+                syz += w * qy * qz
         if sw == 0.0:
             return 0.0, wnx, wny, wnz, x[0], x[1], x[2], n1 - n0
+        _central_to_lab(R, sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz, syz, m2, 0)
         pxs /= sw
         pys /= sw
         pzs /= sw
@@ -533,6 +640,12 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
     pxs = 0.0
     pys = 0.0
     pzs = 0.0
+    sxx = 0.0
+    syy = 0.0
+    szz = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syz = 0.0
     n0 = node_off[s]
     n1 = node_off[s + 1]
     for k in range(n0, n1):
@@ -552,11 +665,26 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
             sw += d
             gxs -= d * fx / rk
             gys -= d * fy / rk
-            pxs += d * yx
-            pys += d * yy
-            pzs += d * yz
+            # positions relative to the body centre (round-off)
+            ux = yx - x[0]
+            uy = yy - x[1]
+            uz = yz - x[2]
+            pxs += d * ux
+            pys += d * uy
+            pzs += d * uz
+            sxx += d * ux * ux
+            syy += d * uy * uy
+            szz += d * uz * uz
+            sxy += d * ux * uy
+            sxz += d * ux * uz
+            syz += d * uy * uz
     if sw == 0.0:
         return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], n1 - n0
+    _central_to_lab((1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz,
+                    syz, m2, 0)
+    pxs += x[0] * sw
+    pys += x[1] * sw
+    pzs += x[2] * sw
     g = math.sqrt(gxs * gxs + gys * gys)
     return dmax, gxs / g, gys / g, 0.0, pxs / sw, pys / sw, pzs / sw, n1 - n0
 
@@ -578,7 +706,7 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
 
     Returns
     -------
-    (Fx, Fy, Fz, Mx, My, Mz, elastic_energy)
+    (Fx, Fy, Fz, Mx, My, Mz, elastic_energy, normal_damping_coefficient)
     """
     dt = P[P_DT]
     fl = flag[row]
@@ -702,7 +830,7 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
         hist[row, 5] = mz
         if kr > 0.0:
             energy += 0.5 * (mx * mx + my * my + mz * mz) / kr
-    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, energy
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, energy, cn
 
 
 @njit(cache=True, inline="always")
@@ -710,6 +838,27 @@ def _clear(hist, flag, row):
     for c in range(HIST):
         hist[row, c] = 0.0
     flag[row] = 0
+
+
+@njit(cache=True, inline="always")
+def patch_damping(m2, nx, ny, nz, wx, wy, wz, cn):
+    """Torque on i of the normal dashpot spread over a contact patch.
+
+    With the dashpot ``cn`` shared among the penetrating nodes in proportion to their
+    penetration, relative rotation ``omega`` about an axis in the tangent plane
+    (rocking of a flat face) is resisted by ``T = -cn (M2 (n x omega)) x n``, with
+    ``M2`` the penetration-weighted central second moment of the patch (m^2).
+    Zero for point contacts; purely dissipative.
+    """
+    if m2[0] == 0.0 and m2[1] == 0.0 and m2[2] == 0.0:
+        return 0.0, 0.0, 0.0
+    ux = ny * wz - nz * wy
+    uy = nz * wx - nx * wz
+    uz = nx * wy - ny * wx
+    vx = m2[0] * ux + m2[3] * uy + m2[4] * uz
+    vy = m2[3] * ux + m2[1] * uy + m2[5] * uz
+    vz = m2[4] * ux + m2[5] * uy + m2[2] * uz
+    return (-cn * (vy * nz - vz * ny), -cn * (vz * nx - vx * nz), -cn * (vx * ny - vy * nx))
 
 
 # --------------------------------------------------------------------------- kernels
@@ -731,6 +880,7 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
         xi = x[i]
         cnt = 0
         xj = np.empty(3)
+        m2 = np.empty(12)
         for p in range(start[i], start[i + 1]):
             j = pj[p]
             sj = sid[j]
@@ -746,7 +896,7 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
                 xj[2] = xi[2] + ez
                 delta, nx, ny, nz, cx, cy, cz, ne = pair_geometry(
                     si, xi, q[i], sj, xj, q[j], stype, srad, sbound, scyl, node_off, nodes,
-                    sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data)
+                    sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2)
                 cnt += ne
             if delta <= 0.0:
                 _clear(hist, flag, p)
@@ -769,9 +919,15 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
             meff = mass[i] * mass[j] / (mass[i] + mass[j])
             reff = srad[si] * srad[sj] / (srad[si] + srad[sj])
             dcap = cap * min(ssize[si], ssize[sj])
-            fx, fy, fz, mx, my, mz, en = contact_law(
-                delta, nx, ny, nz, vx, vy, vz, w[i, 0] - w[j, 0], w[i, 1] - w[j, 1], w[i, 2] - w[j, 2],
-                meff, reff, dcap, mu, P, hist, p, flag)
+            wrx = w[i, 0] - w[j, 0]
+            wry = w[i, 1] - w[j, 1]
+            wrz = w[i, 2] - w[j, 2]
+            fx, fy, fz, mx, my, mz, en, cn = contact_law(
+                delta, nx, ny, nz, vx, vy, vz, wrx, wry, wrz, meff, reff, dcap, mu, P, hist, p, flag)
+            dx_, dy_, dz_ = patch_damping(m2, nx, ny, nz, wrx, wry, wrz, cn)
+            mx += dx_
+            my += dy_
+            mz += dz_
             pF[p, 0] = fx
             pF[p, 1] = fy
             pF[p, 2] = fz
@@ -801,11 +957,12 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
     tz = 0.0
     nev = 0
     mu = P[P_MUW]
+    m2 = np.empty(6)
     for k in range(nwall):
         row = a * nwall + k
         delta, nx, ny, nz, cx, cy, cz, ne = wall_geometry(
             s, x[a], q[a], wtype[k], wp[k, 0], wp[k, 1], wp[k, 2], wn[k, 0], wn[k, 1], wn[k, 2], wr[k],
-            stype, srad, sbound, node_off, nodes)
+            stype, srad, sbound, node_off, nodes, m2)
         nev += ne
         if delta <= 0.0:
             _clear(whist, wflag, row)
@@ -819,8 +976,12 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
         vy = v[a, 1] + w[a, 2] * rx - w[a, 0] * rz
         vz = v[a, 2] + w[a, 0] * ry - w[a, 1] * rx
         dcap = P[P_CAP] * ssize[s]
-        gx, gy, gz, mx, my, mz, en = contact_law(delta, nx, ny, nz, vx, vy, vz, w[a, 0], w[a, 1], w[a, 2],
-                                                 mass[a], srad[s], dcap, mu, P, whist, row, wflag)
+        gx, gy, gz, mx, my, mz, en, cn = contact_law(delta, nx, ny, nz, vx, vy, vz, w[a, 0], w[a, 1], w[a, 2],
+                                                     mass[a], srad[s], dcap, mu, P, whist, row, wflag)
+        dx_, dy_, dz_ = patch_damping(m2, nx, ny, nz, w[a, 0], w[a, 1], w[a, 2], cn)
+        mx += dx_
+        my += dy_
+        mz += dz_
         fx += gx
         fy += gy
         fz += gz
