@@ -521,7 +521,8 @@ def quaternion_to_rotation(q):
 # --------------------------------------------------------------------------- main
 def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container="auto",
             cupping=True, threshold="volume", min_size=None, hole_size=None, split="hmax",
-            h=None, dt_sigma=0.5, wall_margin=None, areas=True, progress=None):
+            h=0.2, dt_sigma=1.0, compactness=0.0, flood_smoothed=True, wall_margin=None, areas=True,
+            progress=None):
     """Segment a grey-level CT stack into grains, pore, container wall and outside.
 
     Parameters
@@ -550,11 +551,18 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
         ``min_size``.
     split : {"hmax", "snow"}
         Marker finder for the watershed that splits touching grains.
-    h : float, optional
-        Height (voxels) of the distance-transform maxima kept as markers with
-        ``split="hmax"``.  Default: 0.15 x the median maximum distance, at least 1.
+    h : float
+        Dynamics (voxels) a maximum of the smoothed distance transform needs to be a
+        marker with ``split="hmax"`` (None: 0.15 x the median maximum distance, at
+        least 1, the classic choice, which merges flat-faced sand grains).
     dt_sigma : float
-        Gaussian smoothing (voxels) of the distance transform before marker search.
+        Gaussian smoothing (voxels) of the distance transform before marker search
+        and flooding.  The defaults (h 0.2, sigma 1) were tuned on the data_synth
+        sand-300 case (benchmarks/results/segmentation.md).
+    compactness : float
+        scikit-image compact watershed parameter (0 = classic watershed).
+    flood_smoothed : bool
+        Flood the smoothed (True) or the raw distance transform.
     wall_margin : float, optional
         Thickness (voxels) of the layer next to the container wall that is left out
         when measuring the phase levels and the solid fraction.  Default 3.
@@ -578,7 +586,8 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
 
     opts = dict(filter=filter, filter_size=filter_size, container=container, cupping=bool(cupping),
                 threshold=threshold, min_size=min_size, hole_size=hole_size, split=split, h=h,
-                dt_sigma=dt_sigma, wall_margin=wall_margin)
+                dt_sigma=dt_sigma, compactness=compactness, flood_smoothed=flood_smoothed,
+                wall_margin=wall_margin)
     if filter not in FILTERS:
         raise ParameterError(f"filter={filter!r} is unknown; use one of {', '.join(FILTERS)}")
     if split not in SPLITS:
@@ -733,7 +742,8 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     tick("clean", 5)
 
     # 6. split touching grains
-    labels = split_grains(solid, dt, method=split, h=h, dt_sigma=dt_sigma, opts=opts)
+    labels = split_grains(solid, dt, method=split, h=h, dt_sigma=dt_sigma, compactness=compactness,
+                          flood_smoothed=flood_smoothed, opts=opts)
     del dt
     n = int(labels.max())
     if n < 1:
@@ -899,7 +909,8 @@ def _blockwise(fn, image, *, block=96, margin=24):
     return out
 
 
-def split_grains(solid, dt=None, *, method="hmax", h=None, dt_sigma=0.5, opts=None):
+def split_grains(solid, dt=None, *, method="hmax", h=0.2, dt_sigma=1.0, compactness=0.0,
+                 flood_smoothed=True, opts=None):
     """Split a binary solid image into grains (marker-based watershed on the distance map).
 
     Parameters
@@ -910,10 +921,14 @@ def split_grains(solid, dt=None, *, method="hmax", h=None, dt_sigma=0.5, opts=No
     method : {"hmax", "snow"}
         ``hmax``: markers are the h-maxima of the smoothed distance transform;
         ``snow``: porespy's SNOW peaks (``porespy.filters.snow_partitioning``).
-    h : float, optional
-        Marker height for ``hmax`` in voxels (default 0.15 x median peak, >= 1).
+    h : float or None
+        Marker dynamics for ``hmax`` in voxels (None: 0.15 x median peak, >= 1).
     dt_sigma : float
         Smoothing of the distance transform (voxels).
+    compactness : float
+        Compact-watershed parameter (0 = classic).
+    flood_smoothed : bool
+        Flood the smoothed distance transform (else the raw one).
     opts : dict, optional
         Receives the values actually used (``h_used``).
 
@@ -938,7 +953,8 @@ def split_grains(solid, dt=None, *, method="hmax", h=None, dt_sigma=0.5, opts=No
         if opts is not None:
             opts["h_used"] = float(h)
         markers = h_maxima_markers(dts, solid, h)
-        labels = watershed(-dts, markers, mask=solid).astype(np.int32)
+        flood = dts if flood_smoothed else dt
+        labels = watershed(-flood, markers, mask=solid, compactness=compactness).astype(np.int32)
         del markers
     # relabel 1..N consecutively
     used = np.unique(labels)
@@ -1102,8 +1118,9 @@ def score(labels, truth_labels, *, truth_volume=None, voxel_volume=1.0, iou=0.8)
 
     Parameters
     ----------
-    labels, truth_labels : (nz, ny, nx) int arrays
-        0 pore, 1..N grains, negative outside the sample.
+    labels, truth_labels : (nz, ny, nx) int arrays, or Datasets
+        0 pore, 1..N grains, negative outside the sample.  A segmentation Dataset or
+        a ``data_synth`` truth Dataset may be passed (its ``volume`` is then used).
     truth_volume : (N_t + 1,) or dict {id: volume}, optional
         Full volume of each true grain, m^3 (indexed by label).
     voxel_volume : float
@@ -1125,6 +1142,16 @@ def score(labels, truth_labels, *, truth_volume=None, voxel_volume=1.0, iou=0.8)
     """
     from skimage.metrics import adapted_rand_error
 
+    if hasattr(labels, "data_vars"):
+        labels = labels["labels"].values
+    if hasattr(truth_labels, "data_vars"):  # a data_synth truth Dataset
+        tr = truth_labels
+        truth_labels = tr["labels"].values
+        if truth_volume is None and "volume" in tr:
+            ids = tr["grain_id"].values.astype(np.int64)
+            truth_volume = np.zeros(int(max(ids.max(), truth_labels.max())) + 1)
+            truth_volume[ids] = tr["volume"].values
+            voxel_volume = float(np.prod(tr.attrs.get("voxel_size", tr["labels"].attrs["voxel_size"])))
     s = np.asarray(labels)
     t = np.asarray(truth_labels)
     if s.shape != t.shape:
