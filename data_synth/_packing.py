@@ -1,13 +1,16 @@
 """Dense random sphere packings by gravity-biased overlap relaxation (numba).
 
-Two packers, both position-based (Jodrey-Tory / collective-rearrangement style) with
-a cell list, O(N) per sweep, no O(N^2) pair loop:
+Two packers, both position-based (Jodrey-Tory / collective-rearrangement style),
+O(N) per sweep, no O(N^2) pair loop (cell list; Verlet list with a skin for the
+cylinder):
 
 - :func:`pack_cylinder`: monodisperse (or polydisperse) spheres poured into a
   cylinder with a flat floor.  Every sweep moves each sphere down by a small
   "gravity" step, then resolves pair, wall and floor overlaps by Gauss-Seidel
   projection.  The gravity step is reduced to zero over the run (annealing), then
-  pure overlap removal runs until the largest overlap is below a tolerance.  The
+  pure overlap removal runs until the largest overlap is below a tolerance.  Pair
+  corrections are shared with a gravity bias (the upper sphere of a pair takes
+  ``(1 + bias cos(theta)) / 2`` of it), so no pressure builds up with depth.  The
   spheres are packed with radii inflated by ``inflate`` (relative) so that the
   returned spheres of the nominal radius do not overlap each other or the wall.
 - :func:`pack_periodic`: polydisperse spheres in a periodic box, no gravity
@@ -62,33 +65,22 @@ def _build_cells(pos, lo, cell, nc):
 
 
 @njit(cache=True)
-def _sweep_cylinder(pos, rad, R, gstep, lo, cell, nc, bias, tolf):
-    """One Gauss-Seidel sweep: gravity step, then pair/wall/floor projections.
-
-    Returns the largest remaining overlap (pair, wall or floor) found in the sweep.
-    """
+def _neighbour_pairs(pos, rad, skin, lo, cell, nc):
+    """Verlet list: pairs (i < j) closer than r_i + r_j + skin, ordered by i."""
     n = pos.shape[0]
-    for i in range(n):
-        pos[i, 2] -= gstep
     order, start, cid = _build_cells(pos, lo, cell, nc)
-    maxov = 0.0
+    cap = 16 * n + 16
+    pi = np.empty(cap, np.int64)
+    pj = np.empty(cap, np.int64)
+    m = 0
     for i in range(n):
         c = cid[i]
         cx = c % nc[0]
         cy = (c // nc[0]) % nc[1]
         cz = c // (nc[0] * nc[1])
-        for dz in range(-1, 2):
-            z = cz + dz
-            if z < 0 or z >= nc[2]:
-                continue
-            for dy in range(-1, 2):
-                y = cy + dy
-                if y < 0 or y >= nc[1]:
-                    continue
-                for dx in range(-1, 2):
-                    x = cx + dx
-                    if x < 0 or x >= nc[0]:
-                        continue
+        for z in range(max(cz - 1, 0), min(cz + 2, nc[2])):
+            for y in range(max(cy - 1, 0), min(cy + 2, nc[1])):
+                for x in range(max(cx - 1, 0), min(cx + 2, nc[0])):
                     cc = (z * nc[1] + y) * nc[0] + x
                     for k in range(start[cc], start[cc + 1]):
                         j = order[k]
@@ -97,37 +89,61 @@ def _sweep_cylinder(pos, rad, R, gstep, lo, cell, nc, bias, tolf):
                         ddx = pos[j, 0] - pos[i, 0]
                         ddy = pos[j, 1] - pos[i, 1]
                         ddz = pos[j, 2] - pos[i, 2]
-                        d2 = ddx * ddx + ddy * ddy + ddz * ddz
-                        s = rad[i] + rad[j]
-                        if d2 >= s * s:
-                            continue
-                        d = np.sqrt(d2)
-                        if d < 1e-12:
-                            ddx, ddy, ddz, d = 0.0, 0.0, 1.0, 1.0
-                        ov = s - d
-                        if ov > maxov:
-                            maxov = ov
-                        # gravity bias: the upper sphere takes the larger share
-                        # (all of it for a vertical contact), so no pressure builds up
-                        # with depth and the bed settles like a pour
-                        wj = 0.5 * (1.0 + bias * ddz / d)
-                        hi = (1.0 - wj) * ov / d
-                        hj = wj * ov / d
-                        pos[i, 0] -= hi * ddx
-                        pos[i, 1] -= hi * ddy
-                        pos[i, 2] -= hi * ddz
-                        pos[j, 0] += hj * ddx
-                        pos[j, 1] += hj * ddy
-                        pos[j, 2] += hj * ddz
-    # container: wall and floor (exact projection)
+                        s = rad[i] + rad[j] + skin
+                        if ddx * ddx + ddy * ddy + ddz * ddz < s * s:
+                            if m == cap:
+                                cap *= 2
+                                pi2 = np.empty(cap, np.int64)
+                                pj2 = np.empty(cap, np.int64)
+                                pi2[:m] = pi[:m]
+                                pj2[:m] = pj[:m]
+                                pi, pj = pi2, pj2
+                            pi[m] = i
+                            pj[m] = j
+                            m += 1
+    return pi[:m], pj[:m]
+
+
+@njit(cache=True)
+def _sweep_pairs(pos, rad, R, gstep, pi, pj, bias, tolf):
+    """Gauss-Seidel sweep over a Verlet list: gravity step, pair, wall, floor projections."""
+    n = pos.shape[0]
+    for i in range(n):
+        pos[i, 2] -= gstep
+    maxov = 0.0
+    for p in range(pi.shape[0]):
+        i = pi[p]
+        j = pj[p]
+        ddx = pos[j, 0] - pos[i, 0]
+        ddy = pos[j, 1] - pos[i, 1]
+        ddz = pos[j, 2] - pos[i, 2]
+        d2 = ddx * ddx + ddy * ddy + ddz * ddz
+        s = rad[i] + rad[j]
+        if d2 >= s * s:
+            continue
+        d = np.sqrt(d2)
+        if d < 1e-12:
+            ddx, ddy, ddz, d = 0.0, 0.0, 1.0, 1.0
+        ov = s - d
+        if ov > maxov:
+            maxov = ov
+        # gravity bias: the upper sphere takes the larger share of the correction
+        wj = 0.5 * (1.0 + bias * ddz / d)
+        hi = (1.0 - wj) * ov / d
+        hj = wj * ov / d
+        pos[i, 0] -= hi * ddx
+        pos[i, 1] -= hi * ddy
+        pos[i, 2] -= hi * ddz
+        pos[j, 0] += hj * ddx
+        pos[j, 1] += hj * ddy
+        pos[j, 2] += hj * ddz
     for i in range(n):
         if pos[i, 2] < rad[i]:
             ov = rad[i] - pos[i, 2]
             if ov > maxov:
                 maxov = ov
-            # soft projection (half the overlap): spheres on the floor do not end
-            # up exactly coplanar, so pair pushes keep a vertical component and an
-            # over-full bottom layer can resolve upwards
+            # soft projection (half the overlap): spheres on the floor do not end up
+            # exactly coplanar, so an over-full bottom layer can resolve upwards
             pos[i, 2] += 0.5 * ov + 0.5 * tolf
         rr = np.sqrt(pos[i, 0] ** 2 + pos[i, 1] ** 2)
         lim = R - rad[i]
@@ -142,16 +158,32 @@ def _sweep_cylinder(pos, rad, R, gstep, lo, cell, nc, bias, tolf):
 
 
 @njit(cache=True)
-def _pack_cylinder_loop(pos, rad, R, g0, n_grav, n_relax_max, tol, lo, cell, nc, bias):
-    for it in range(n_grav):
-        # gravity decreasing linearly to zero (annealing)
-        g = g0 * (1.0 - it / n_grav)
-        _sweep_cylinder(pos, rad, R, g, lo, cell, nc, bias, 0.1 * tol)
-    maxov = 0.0
-    for it in range(n_relax_max):
-        maxov = _sweep_cylinder(pos, rad, R, 0.0, lo, cell, nc, bias, 0.1 * tol)
-        if maxov < tol:
-            return it + 1, maxov
+def _max_disp2(pos, ref):
+    m = 0.0
+    for i in range(pos.shape[0]):
+        d = (pos[i, 0] - ref[i, 0]) ** 2 + (pos[i, 1] - ref[i, 1]) ** 2 + (pos[i, 2] - ref[i, 2]) ** 2
+        if d > m:
+            m = d
+    return m
+
+
+@njit(cache=True)
+def _pack_cylinder_verlet(pos, rad, R, g0, n_grav, n_relax_max, tol, lo, cell, nc, bias, skin):
+    """Gravity annealing then overlap removal, with a Verlet list rebuilt on demand."""
+    pi, pj = _neighbour_pairs(pos, rad, skin, lo, cell, nc)
+    ref = pos.copy()
+    lim2 = (0.5 * skin) ** 2
+    for it in range(n_grav + n_relax_max):
+        if _max_disp2(pos, ref) > lim2:
+            pi, pj = _neighbour_pairs(pos, rad, skin, lo, cell, nc)
+            ref[:] = pos
+        if it < n_grav:
+            g = g0 * (1.0 - it / n_grav)  # gravity decreasing linearly to zero (annealing)
+        else:
+            g = 0.0
+        maxov = _sweep_pairs(pos, rad, R, g, pi, pj, bias, 0.1 * tol)
+        if it >= n_grav and maxov < tol:
+            return it + 1 - n_grav, maxov
     return n_relax_max, maxov
 
 
@@ -203,15 +235,17 @@ def pack_cylinder(n, radius, inner_radius, rng, *, inflate=5e-3, g_step=0.05, bi
     pos = np.column_stack([rr * np.cos(th), rr * np.sin(th), z])[order]
     rad = rad[order]
     rad0 = rad0[order]
-    cell = 2.0 * rad.max()
     lo = np.array([-inner_radius, -inner_radius, 0.0])
-    nc = np.array([int(np.ceil(2 * inner_radius / cell)), int(np.ceil(2 * inner_radius / cell)),
-                   int(np.ceil((h0 + cell) / cell))], dtype=np.int64)
     if n_grav is None:
         # enough sweeps for the top spheres to fall about the loose excess height
         n_grav = int(max(600, 2.0 * h0 / (g_step * rmean)))
-    sweeps, maxov = _pack_cylinder_loop(pos, rad, float(inner_radius), g_step * rmean,
-                                        n_grav, n_relax_max, inflate * rad0.min(), lo, cell, nc, bias)
+    skin = 0.3 * rmean
+    cell = 2.0 * rad.max() + skin
+    nc = np.array([int(np.ceil(2 * inner_radius / cell)), int(np.ceil(2 * inner_radius / cell)),
+                   int(np.ceil((h0 + cell) / cell))], dtype=np.int64)
+    sweeps, maxov = _pack_cylinder_verlet(pos, rad, float(inner_radius), g_step * rmean,
+                                          n_grav, n_relax_max, inflate * rad0.min(), lo, cell, nc,
+                                          bias, skin)
     # nominal-radius overlap check (pairs via cKDTree, wall, floor)
     info = {"sweeps": int(n_grav + sweeps),
             "max_overlap": float(max_overlap(pos, rad0, inner_radius) / rad0.min()),
