@@ -7,6 +7,9 @@ grain_table    label image -> per-grain volume, area, moments, orientation, ...
 write_seg      Dataset -> ``seg.h5`` (HDF5, layout below), atomically
 read_seg       ``seg.h5`` -> the same ``xarray.Dataset``
 seg_profiles   porosity profiles of a segmentation (``lbdem.analysis.porosity_profiles``)
+seg_from_labels  a label image (e.g. ground truth) -> the same Dataset, for the library
+score          accuracy against a ground-truth label image (data_synth truth)
+find_container, denoise, split_grains, h_maxima_markers  the steps, usable alone
 
 Method
 ------
@@ -85,6 +88,7 @@ from .io import normalise_voxel_size
 FILTERS = ("median", "bilateral", "nlmeans", "tv", "gaussian", "none")
 SPLITS = ("hmax", "snow")
 CONTAINERS = ("auto", "none", "cylinder")
+MIN_EFFECTIVENESS = 0.68  # Otsu between-class / total variance needed (one Gaussian phase: 2/pi = 0.64)
 
 _DEFAULTS = dict(
     filter="median",
@@ -661,12 +665,15 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     lowc, highc = vals[vals <= t_otsu], vals[vals > t_otsu]
     if lowc.size < 0.005 * vals.size or highc.size < 0.005 * vals.size:
         raise InputError("the stack shows one phase only (no grains or no pore); check the file")
-    p0, g0 = np.median(lowc), np.median(highc)
-    noise = 0.5 * (np.subtract(*np.percentile(lowc, [75, 25])) + np.subtract(*np.percentile(highc, [75, 25]))) / 1.349
-    if g0 - p0 < 2.0 * noise:
-        raise InputError(f"contrast too low to threshold: grain-pore level difference {g0 - p0:.4g} is "
-                         f"{(g0 - p0) / max(noise, 1e-12):.2f} x the filtered noise; use a stronger filter "
-                         "or a better scan")
+    # Otsu effectiveness: between-class over total variance (2/pi = 0.64 for one
+    # Gaussian phase, -> 1 for two well separated phases)
+    w0 = lowc.size / vals.size
+    eta = w0 * (1 - w0) * (highc.mean() - lowc.mean()) ** 2 / max(vals.var(), 1e-30)
+    opts["otsu_effectiveness"] = float(eta)
+    if eta < MIN_EFFECTIVENESS:
+        raise InputError(f"contrast too low to threshold (or one phase only): the grey-level histogram "
+                         f"is not bimodal (Otsu effectiveness {eta:.2f} < {MIN_EFFECTIVENESS}); "
+                         "check the stack, or try a stronger --filter")
     # levels from the raw stack (twice: from the Otsu guess, then from the
     # volume-preserving threshold), solid fraction from the mean grey level
     sample3 = np.broadcast_to(sample2d[None], f.shape)
@@ -706,7 +713,7 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
         solid = (f > T2[None]) & sample3
     opts["pure_distance_used"] = pure_dist
     del f
-    tick("threshold", 4)
+    tick("threshold", 3)
 
     # 5. clean specks and closed holes
     dt = _edt(solid, sampling=tuple(v / min(vs) for v in vs))
@@ -739,7 +746,7 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     if not solid.any():
         raise InputError("no grains found after thresholding; check the stack and --filter")
     dt = _edt(solid, sampling=tuple(v / min(vs) for v in vs))
-    tick("clean", 5)
+    tick("clean", 4)
 
     # 6. split touching grains
     labels = split_grains(solid, dt, method=split, h=h, dt_sigma=dt_sigma, compactness=compactness,
@@ -748,7 +755,7 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     n = int(labels.max())
     if n < 1:
         raise InputError("no grains found; check the stack, --filter and --h")
-    tick("split", 6)
+    tick("split", 5)
 
     # assemble
     labels = labels.astype(np.int32, copy=False)
@@ -768,7 +775,7 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     else:
         touches_wall = np.zeros(len(table["grain_id"]), bool)
     table["touches_wall"] = touches_wall
-    tick("table", 7)
+    tick("table", 6)
     n_sample = int((labels >= 0).sum())
     porosity = float(pore.sum() / max(n_sample, 1))
     if cont is not None:
@@ -976,6 +983,37 @@ _UNITS = {"volume": "m^3", "equivalent_diameter": "m", "surface_area": "m^2", "c
           "moments": "m^5 (per unit density)", "bbox": "voxel index z0 y0 x0 z1 y1 x1 (end exclusive)"}
 
 
+def seg_from_labels(labels, voxel_size, *, origin=(0.0, 0.0, 0.0), source="", areas=True):
+    """A segmentation Dataset (as :func:`segment` returns) from a given label image.
+
+    Use it to build a grain library from a ground-truth or hand-made label image.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int array
+        0 pore, 1..N grains, -1 wall, -2 outside.
+    voxel_size : float or (dz, dy, dx), m
+    origin : (z0, y0, x0), m
+    source : str
+    areas : bool
+
+    Returns
+    -------
+    xarray.Dataset
+    """
+    vs = normalise_voxel_size(voxel_size)
+    lab = np.asarray(labels).astype(np.int32, copy=False)
+    table = grain_table(lab, vs, origin=origin, areas=areas)
+    table["touches_wall"] = np.zeros(len(table["grain_id"]), bool)
+    n_sample = int((lab >= 0).sum())
+    pore = lab == 0
+    attrs = dict(format="lbdem-seg-1", voxel_size=vs, units="m", origin=tuple(origin), source=str(source),
+                 options=json.dumps({"from_labels": True}), porosity=float(pore.sum() / max(n_sample, 1)),
+                 n_grains=int(len(table["grain_id"])), container=json.dumps({"kind": "none"}),
+                 timings="{}")
+    return _to_dataset(lab, pore, table, attrs)
+
+
 def _to_dataset(labels, pore, table, attrs):
     import xarray as xr
 
@@ -1020,8 +1058,10 @@ def write_seg(ds, path, *, compression=1):
         with h5py.File(tmp, "w") as fh:
             fh.create_dataset("labels", data=np.asarray(ds["labels"].values, np.int32), **kw)
             fh["labels"].attrs["meaning"] = ds["labels"].attrs.get("meaning", "")
+            fh["labels"].attrs["voxel_size"] = np.asarray(ds.attrs["voxel_size"], float)
             fh.create_dataset("pore", data=np.asarray(ds["pore"].values, bool), **kw)
             fh["pore"].attrs["meaning"] = "True = pore inside the sample"
+            fh["pore"].attrs["voxel_size"] = np.asarray(ds.attrs["voxel_size"], float)
             for k, v in ds.attrs.items():
                 fh.attrs[k] = np.asarray(v) if isinstance(v, (tuple, list)) else v
             g = fh.create_group("grains")
