@@ -1,0 +1,65 @@
+"""Periodic simple cubic sphere arrays against Zick & Homsy (1982), L = 32.
+
+Geometry (validation.md): one sphere of the nominal radius ``a`` of solid fraction c,
+centred in the cell, a voxel solid when its centre (i + 1/2) lies within a.
+``k = 2 a^2 / (9 c K)`` with the table's K.  A careful half-way bounce-back TRT gives
+about -3.0 % (c = 0.027), -0.4 % (0.125), -2.8 % (0.216), -4.7 % (0.5236).
+"""
+
+import functools
+
+import numpy as np
+import pytest
+
+from lbdem.lbm import permeability
+from lbdem.references import sc_array_permeability
+
+L = 32
+
+
+def sc_cell(L, c):
+    a = L * (3 * c / (4 * np.pi)) ** (1 / 3)
+    x = np.arange(L) + 0.5 - L / 2
+    solid = x[:, None, None] ** 2 + x[None, :, None] ** 2 + x[None, None, :] ** 2 <= a * a
+    return ~solid, a
+
+
+@functools.lru_cache(maxsize=None)
+def run(c, collision="trt", tau=1.0, precision="float64"):
+    pore, a = sc_cell(L, c)
+    # tol 1e-5: the slowest (uniform) mode decays as exp(-nu t / k) with k / nu < 1000 steps
+    # here, so the remaining error is below ~1e-5
+    r = permeability(pore, 1e-5, boundary="periodic", collision=collision, tau=tau, tol=1e-5,
+                     precision=precision, progress=False)
+    assert r.converged and not r.warnings
+    return r, a, 1.0 - pore.mean()
+
+
+@pytest.mark.parametrize("c, limit, expected", [(0.027, 0.05, -0.030), (0.125, 0.035, -0.004),
+                                                (0.216, 0.035, -0.028), (0.5236, 0.05, -0.047)])
+def test_zick_homsy(c, limit, expected):
+    r, a, c_vox = run(c)
+    err = r.k_lu / sc_array_permeability(c, a) - 1
+    print(f"c nominal {c}, voxelised {c_vox:.4f}: k_lu {r.k_lu:.5g}, error {100 * err:+.2f} %")
+    assert abs(err) < limit
+    assert err == pytest.approx(expected, abs=0.003)  # the published behaviour of this method
+    assert r.porosity == pytest.approx(1 - c_vox)
+    assert r.mach_max < 0.1 and r.reynolds < 0.1
+
+
+def test_trt_tau_independent_bgk_not():
+    taus = (0.6, 1.0, 1.5)
+    k_trt = np.array([run(0.216, "trt", t)[0].k_lu for t in taus])
+    k_bgk = np.array([run(0.216, "bgk", t)[0].k_lu for t in taus])
+    spread_trt = np.ptp(k_trt) / k_trt.mean()
+    spread_bgk = np.ptp(k_bgk) / k_bgk.mean()
+    print(f"spread over tau {taus}: TRT {100 * spread_trt:.3f} %, BGK {100 * spread_bgk:.2f} %")
+    assert spread_trt < 1e-3
+    assert spread_bgk > 0.05
+    assert k_bgk[0] < k_bgk[-1]  # BGK's effective wall moves into the solid as tau grows
+
+
+def test_float32_matches_float64():
+    k64 = run(0.216)[0].k_lu
+    k32 = run(0.216, precision="float32")[0].k_lu
+    assert abs(k32 / k64 - 1) < 1e-3
