@@ -42,7 +42,8 @@ def main(argv=None):
              f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
              f"(shared with other jobs: timings are noisy; medians of {rep} runs after a warm-up). "
              "`make_case` = geometry + truth + forward model (sigma 1, CNR 5, cupping 10 %), "
-             "no file writing. Produced by `python benchmarks/synth_speed.py`.", ""]
+             "no file writing. Produced by `python benchmarks/synth_speed.py`. "
+             f"Load average at the start: {os.getloadavg()[0]:.1f}.", ""]
 
     # --- sand timing -------------------------------------------------------
     lines += ["## Sand cubes", "",
