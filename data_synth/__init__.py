@@ -46,7 +46,8 @@ attrs                      case, seed, voxel_size (dz, dy, dx), porosity (pore /
                            "none"), container_centre_xy, container_inner_radius,
                            container_wall_thickness, scan_* (every forward-model
                            setting, levels scan_level_*), generation details.
-The stack (``stack.tif``) carries the same attrs as JSON in its ImageJ ``Info``.
+The stack (``stack.tif``) carries only case, seed, voxel size and the scan_* settings
+(JSON in its ImageJ ``Info``), no truth, so that segmentation stays blind.
 """
 
 from . import scan

@@ -311,7 +311,12 @@ def make_case(name, *, seed=0, size=None, porosity=None, scan=None, progress=Fal
     attrs["generator"] = "data_synth"
     attrs = {k: (tuple(v) if isinstance(v, tuple) else v) for k, v in attrs.items()}
     truth = _truth_dataset(labels, vs, grains, attrs)
-    stack = as_dataarray(img, vs, name="stack", attrs=dict(attrs))
+    # the stack carries only what a scanner would record (no truth: porosity, grain
+    # count and container geometry stay in truth.nc, so segmentation stays blind)
+    stack_attrs = {k: v for k, v in attrs.items()
+                   if k in ("case", "kind", "description", "seed", "voxel_size", "generator")
+                   or k.startswith("scan_")}
+    stack = as_dataarray(img, vs, name="stack", attrs=stack_attrs)
     prog.update(3, force=True, stage="done")
     prog.close(f"{n} grains, porosity {por:.4f}")
     return stack, truth

@@ -130,6 +130,7 @@ def test_sphere_bed_a_truth_consistent(bed_a):
     m = [s[lab == k].mean() for k in (0, 1, -1)]
     assert m[0] < m[1] < m[2]
     assert stack.attrs["scan_cnr"] == 5.0 and stack.attrs["scan_sigma_voxels"] == 1.0
+    assert "porosity" not in stack.attrs and "n_grains" not in stack.attrs  # blind stack
     assert truth.attrs["scan_cupping"] == 0.10 and truth.attrs["scan_level_wall"] == 40000
 
 
