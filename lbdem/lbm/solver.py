@@ -42,6 +42,9 @@ PRECISIONS = {"float64": np.float64, "float32": np.float32}
 #: target (not limit) Reynolds and Mach numbers of the automatic body force
 RE_TARGET = 0.01
 MACH_TARGET = 0.01
+#: below this many fluid nodes a step is too short to pay for waking threads (and on a
+#: loaded machine the wake-up costs milliseconds): run serially unless ``threads`` is set
+SERIAL_BELOW = 65536
 
 
 def _as_pore(pore):
@@ -113,7 +116,8 @@ class Solver:
         Body-force density along +axis, lattice units; default chosen from the
         hydraulic diameter (:func:`auto_body_force`).
     threads : int, optional
-        numba threads for the kernels (default: numba's setting).
+        numba threads for the kernels (default: numba's setting, but 1 below
+        ``SERIAL_BELOW`` = 65536 fluid nodes).
     buffer_layers : int, optional
         Fluid layers before and after the sample (sealed only); default 4.
 
@@ -273,9 +277,12 @@ class Solver:
         n = int(n)
         if n < 0:
             raise ParameterError(f"step count {n} must be >= 0")
-        if self.threads is not None:
+        threads = self.threads
+        if threads is None and self.n_fluid < SERIAL_BELOW:
+            threads = 1
+        if threads is not None:
             old = numba.get_num_threads()
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         try:
             omp, omm = self.method.omega_plus, self.method.omega_minus
             f, idx, N = self.f, self.idx, self.n_fluid
@@ -289,7 +296,7 @@ class Solver:
                         kernels.aa_odd(f, idx, N, n0, n1, omp, omm, F, 0.0, 0.0)
                 self.steps_done += 1
         finally:
-            if self.threads is not None:
+            if threads is not None:
                 numba.set_num_threads(old)
 
     @property

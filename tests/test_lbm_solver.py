@@ -1,0 +1,157 @@
+"""Solver behaviour: sealed vs periodic, percolation, guards, layout, CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from lbdem.cli import main
+from lbdem.errors import InputError, ParameterError, StabilityError
+from lbdem.io import as_dataarray, write_netcdf
+from lbdem.lbm import Solver, permeability
+
+
+def duct_image(L0, a, frame):
+    """Square duct of side a along z, with a solid frame of `frame` voxels."""
+    n = a + 2 * frame
+    pore = np.zeros((L0, n, n), bool)
+    pore[:, frame:frame + a, frame:frame + a] = True
+    return pore
+
+
+def test_square_duct_sealed_equals_periodic():
+    """The same straight square duct: its walls given by the sealed boundary, or by a solid
+    frame in a periodic image; k per duct cross-section agrees within 0.5 %."""
+    a, L0 = 8, 16
+    rs = permeability(duct_image(L0, a, 0), 1e-5, boundary="sealed", tol=1e-6, progress=False)
+    rp = permeability(duct_image(L0, a, 1), 1e-5, boundary="periodic", tol=1e-6, progress=False)
+    k_sealed = rs.k_lu
+    k_periodic = rp.k_lu * (a + 2) ** 2 / a**2
+    assert k_sealed == pytest.approx(k_periodic, rel=5e-3)
+    # and both are the square-duct Poiseuille value 0.03514 a^2 (per duct area), to the
+    # discretisation error of an 8-voxel duct
+    assert k_periodic == pytest.approx(0.035144 * a**2, rel=0.03)
+
+
+def test_isolated_pores_removed_and_reported():
+    w = 4
+    pore = np.zeros((4, 12, 4), bool)
+    pore[:, 1:1 + w, :] = True  # channel
+    pore[1:3, 8:10, 1:3] = True  # closed cavity (2x2x2), not connected
+    pore[:, 5, 1] = True  # dead-end groove attached to the channel: kept
+    ref = np.zeros_like(pore)
+    ref[:, 1:1 + w, :] = True
+    ref[:, 5, 1] = True
+    r = permeability(pore, 1e-5, boundary="periodic", tol=1e-9, progress=False)
+    r0 = permeability(ref, 1e-5, boundary="periodic", tol=1e-9, progress=False)
+    assert r.removed_voxels == 8
+    assert r.connected_porosity == pytest.approx(ref.mean())
+    assert r.porosity == pytest.approx(pore.mean())
+    assert r.n_fluid == ref.sum()
+    assert r.k_lu == pytest.approx(r0.k_lu, rel=1e-12)
+
+
+@pytest.mark.parametrize("boundary", ["sealed", "periodic"])
+def test_no_percolating_path_is_an_error(boundary):
+    pore = np.ones((8, 6, 6), bool)
+    pore[4] = False  # a solid layer across the flow
+    with pytest.raises(InputError, match="percolat"):
+        Solver(pore, boundary=boundary, axis="z")
+    Solver(pore, boundary=boundary, axis="x")  # along the layer it flows
+
+
+def test_guards():
+    pore = duct_image(4, 4, 1)
+    with pytest.raises(ParameterError, match="tau"):
+        permeability(pore, 1e-5, tau=0.5, progress=False)
+    with pytest.raises(InputError, match="no solid"):
+        Solver(np.ones((4, 4, 4), bool), boundary="periodic")
+    with pytest.raises(InputError, match="voxel size"):
+        permeability(pore, None, progress=False)
+    with pytest.raises(InputError, match="boolean"):
+        Solver(pore.astype(np.uint8))
+
+
+def test_divergence_raises_stability_error():
+    pore = duct_image(8, 8, 1)
+    with pytest.raises(StabilityError, match="step"):
+        permeability(pore, 1e-5, tau=0.5001, body_force_lu=0.05, boundary="periodic",
+                     progress=False, max_steps=20000)
+
+
+def test_max_steps_is_not_an_error_and_warns():
+    pore = duct_image(8, 8, 1)
+    r = permeability(pore, 1e-5, boundary="periodic", max_steps=300, progress=False)
+    assert not r.converged and r.steps == 300
+    assert any("not converged" in w for w in r.warnings)
+    assert r.k_lu > 0
+
+
+def test_mach_and_reynolds_warnings():
+    pore = duct_image(4, 8, 1)
+    r = permeability(pore, 1e-5, boundary="periodic", body_force_lu=4e-3, tol=1e-5,
+                     progress=False)
+    assert r.mach_max > 0.1
+    assert any("Mach" in w for w in r.warnings) and any("Reynolds" in w for w in r.warnings)
+    auto = permeability(pore, 1e-5, boundary="periodic", tol=1e-5, progress=False)
+    assert auto.mach_max < 0.1 and auto.reynolds < 0.1 and not auto.warnings
+    # Stokes regime: k does not depend on the force
+    assert auto.k_lu == pytest.approx(
+        permeability(pore, 1e-5, boundary="periodic", tol=1e-5, progress=False,
+                     body_force_lu=auto.body_force_lu / 10).k_lu, rel=1e-6)
+
+
+def test_axis_choice_is_a_rotation():
+    rng = np.random.default_rng(1)
+    pore = rng.random((10, 12, 14)) > 0.3
+    ks = []
+    for axis, perm in (("z", (0, 1, 2)), ("y", (1, 0, 2)), ("x", (1, 2, 0))):
+        img = np.ascontiguousarray(pore.transpose(perm))  # flow direction of `pore` -> axis
+        ks.append(permeability(img, 1e-5, axis=axis, boundary="sealed", tol=1e-15,
+                               max_steps=1000, progress=False).k_lu)
+    assert ks[1] == pytest.approx(ks[0], rel=1e-9) and ks[2] == pytest.approx(ks[0], rel=1e-9)
+
+
+def test_layout_bytes():
+    pore = duct_image(8, 8, 1)
+    s64 = Solver(pore, boundary="periodic", precision="float64")
+    s32 = Solver(pore, boundary="periodic", precision="float32")
+    assert s64.n_fluid == 8 * 64
+    assert s64.bytes_per_update == 38 * 8 + 9 * 4
+    assert s32.bytes_per_update == 38 * 4 + 9 * 4
+    assert s64.nbytes / s64.n_fluid < 450
+    s64.step(3)
+    assert s64.velocity().shape == (3,) + pore.shape
+
+
+def test_cli_json(tmp_path, capsys):
+    pore = duct_image(8, 6, 1)
+    path = tmp_path / "seg.nc"
+    write_netcdf(as_dataarray(pore, 2e-6, name="pore"), path)
+    out = tmp_path / "k.json"
+    rc = main(["permeability", str(path), "--boundary", "periodic", "--quiet", "--tol", "1e-6",
+               "--json", str(out)])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    for key in ("k_m2", "k_darcy", "k_lu", "porosity", "connected_porosity", "axis", "boundary",
+                "collision", "tau", "body_force_lu", "mach_max", "steps", "converged", "residual",
+                "setup_s", "wall_time_s", "mlups", "warnings", "n_fluid",
+                "bytes_per_fluid_voxel", "voxel_size"):
+        assert key in d
+    assert d["k_m2"] == pytest.approx(d["k_lu"] * 4e-12, rel=1e-12)
+    assert d["k_darcy"] == pytest.approx(d["k_m2"] / 9.869233e-13)
+    assert d["converged"] is True
+    # labels: 0 = pore; grey needs a threshold (exit 2, one line)
+    lab = np.where(pore, 0, 3).astype(np.int32)
+    lab[:, 0, :] = -1
+    p2 = tmp_path / "labels.npy"
+    np.save(p2, lab)
+    assert main(["permeability", str(p2), "--voxel-size", "2e-6", "--boundary", "periodic",
+                 "--quiet", "--max-steps", "200"]) == 0
+    p3 = tmp_path / "grey.npy"
+    np.save(p3, np.where(pore, 10.0, 200.0))
+    capsys.readouterr()
+    assert main(["permeability", str(p3), "--voxel-size", "2e-6", "--quiet"]) == 2
+    assert "--threshold" in capsys.readouterr().err
+    assert main(["permeability", str(p3), "--voxel-size", "2e-6", "--threshold", "100",
+                 "--boundary", "periodic", "--quiet", "--max-steps", "200"]) == 0
