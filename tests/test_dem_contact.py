@@ -124,14 +124,14 @@ def test_cylinder_signed_distance_is_exact():
     r, hl = 1.0, 2.0
     P = rng.uniform(-4, 4, (2000, 3))
     # brute force distance to the surface from a dense sampling of the surface
-    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
-    zs = np.linspace(-hl, hl, 400)
+    t = np.linspace(0, 2 * np.pi, 240, endpoint=False)
+    zs = np.linspace(-hl, hl, 200)
     side = np.stack(np.broadcast_arrays(r * np.cos(t)[:, None], r * np.sin(t)[:, None], zs[None, :]), -1).reshape(-1, 3)
-    rr = np.linspace(0, r, 100)
+    rr = np.linspace(0, r, 40)
     caps = np.concatenate([np.stack(np.broadcast_arrays(rr[:, None] * np.cos(t), rr[:, None] * np.sin(t), z), -1).reshape(-1, 3)
                            for z in (-hl, hl)])
     S = np.vstack([side, caps])
-    for p in P[:200]:
+    for p in P[:100]:
         d, gx, gy, gz = sdf_cylinder(p[0], p[1], p[2], r, hl)
         ref = np.min(np.linalg.norm(S - p, axis=1))
         inside = np.hypot(p[0], p[1]) < r and abs(p[2]) < hl

@@ -435,8 +435,8 @@ class LevelSetShape(_Shape):
 
         Parameters
         ----------
-        grain : mapping (dict or ``h5py.Group`` ``grains/<id>``)
-            With ``sdf`` (float32 [z, y, x], m, negative inside, LAB frame),
+        grain : mapping (dict or ``h5py.Group`` ``grains/<id>``) or an object
+            with these attributes (``lbdem.grains.Grain``), with ``sdf`` (float32 [z, y, x], m, negative inside, LAB frame),
             ``origin`` (lab (x, y, z) of voxel [0, 0, 0]'s centre, m), ``spacing``
             (dz, dy, dx), ``nodes`` (N x 3, body frame), ``volume`` (m^3),
             ``centroid`` (lab, m), ``moments`` (ascending, per unit density, m^5) and
@@ -458,8 +458,10 @@ class LevelSetShape(_Shape):
         def get(key):
             try:
                 v = grain[key]
-            except (KeyError, TypeError):
-                raise InputError(f"library grain record lacks '{key}'") from None
+            except (KeyError, TypeError, IndexError):
+                if not hasattr(grain, key):
+                    raise InputError(f"library grain record lacks '{key}'") from None
+                v = getattr(grain, key)
             return np.asarray(v[()] if hasattr(v, "shape") and not isinstance(v, np.ndarray) else v)
 
         sdf_lab = get("sdf").astype(np.float64)
@@ -541,7 +543,8 @@ def pack_shapes(shapes):
         ``(stype int32[S], srad[S] (contact radius), sbound[S], ssize[S], svol[S],
         smom[S,3], scyl[S,2] (r, half length), node_off int64[S+1], nodes[M,3],
         sdf_off int64[S], sdf_dims int64[S,3] (nx, ny, nz), sdf_org[S,3] (x, y, z),
-        sdf_h[S,3] (hx, hy, hz), sdf_data float32[K])``
+        sdf_h[S,3] (hx, hy, hz), sdf_data float32[K], sbox[S,3] (body-frame half
+        extents of the surface))``
     """
     if len(shapes) == 0:
         raise ParameterError("shapes must hold at least one shape")
@@ -582,7 +585,16 @@ def pack_shapes(shapes):
             sdf_h[k] = (dxs, dys, dzs)
             sdfs.append(s.sdf.ravel())
             koff += s.sdf.size
+    # body-frame bounding boxes (half extents about the centroid) for the pair pre-check
+    sbox = np.zeros((S, 3))
+    for k, s in enumerate(shapes):
+        if s.kind == SPHERE:
+            sbox[k] = s.radius
+        elif s.kind == CYLINDER:
+            sbox[k] = (s.radius, s.radius, 0.5 * s.length)
+        else:
+            sbox[k] = np.max(np.abs(s.nodes), axis=0)
     nodes = np.ascontiguousarray(np.vstack(nodes) if node_off[-1] else np.zeros((1, 3)))
     sdf_data = np.concatenate(sdfs).astype(np.float32) if sdfs else np.zeros(1, np.float32)
     return (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-            sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data)
+            sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox)

@@ -841,6 +841,20 @@ def _clear(hist, flag, row):
 
 
 @njit(cache=True, inline="always")
+def _box_gap(q, dx, dy, dz, sbox, s):
+    """Distance from the point ``centre + d`` (lab offset d from a body's centre,
+    orientation q) to that body's body-frame bounding box of shape ``s``."""
+    R = quat_matrix(q[0], q[1], q[2], q[3])
+    px = abs(R[0] * dx + R[3] * dy + R[6] * dz) - sbox[s, 0]
+    py = abs(R[1] * dx + R[4] * dy + R[7] * dz) - sbox[s, 1]
+    pz = abs(R[2] * dx + R[5] * dy + R[8] * dz) - sbox[s, 2]
+    px = px if px > 0.0 else 0.0
+    py = py if py > 0.0 else 0.0
+    pz = pz if pz > 0.0 else 0.0
+    return math.sqrt(px * px + py * py + pz * pz)
+
+
+@njit(cache=True, inline="always")
 def patch_damping(m2, nx, ny, nz, wx, wy, wz, cn):
     """Torque on i of the normal dashpot spread over a contact patch.
 
@@ -871,7 +885,7 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
     overlap ``pdelta`` and elastic energy ``pE``; adds node evaluations to ``nev[i]``.
     """
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data) = shapes
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox) = shapes
     N = x.shape[0]
     cap = P[P_CAP]
     mu = P[P_MU]
@@ -890,6 +904,12 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
             d2 = ex * ex + ey * ey + ez * ez
             rb = sbound[si] + sbound[sj]
             delta = 0.0
+            if d2 < rb * rb and stype[si] + stype[sj] > 0:
+                # non-spherical pair: the other body's centre must come within its
+                # bounding radius of this body's bounding box, both ways
+                if _box_gap(q[j], -ex, -ey, -ez, sbox, sj) > sbound[si] or \
+                        _box_gap(q[i], ex, ey, ez, sbox, si) > sbound[sj]:
+                    d2 = rb * rb + 1.0
             if d2 < rb * rb:
                 xj[0] = xi[0] + ex
                 xj[1] = xi[1] + ey
@@ -946,7 +966,7 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
 def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P, shapes):
     """Sum of wall forces and torques on body ``a``; returns (F(3), T(3), nevals)."""
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data) = shapes
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox) = shapes
     wtype, wp, wn, wr, nwall = walls
     s = sid[a]
     fx = 0.0
