@@ -23,6 +23,19 @@ point per pair: overlap ``delta``, unit normal ``n`` pointing from body j to bod
   the deeper side, so it rests without rocking); its limit is a non-convex pair
   touching at two separate places, whose contacts are merged.  Sphere against a
   level set uses the level set's nodes only (the sphere's distance is exact).
+  The node sampling underestimates the overlap by about ``h^2 / (8 R*)`` (node
+  spacing h), and trilinear interpolation of a convex distance adds about
+  ``h_grid^2 / (8 R)``: with 6,000 nodes and a grid of r/20 a level-set sphere
+  matches the analytic contact force within 5 % at an overlap of 2 % of r.
+- The normal dashpot is spread over the penetrating nodes in proportion to their
+  penetration, which adds a dissipative torque ``-c_n (M2 (n x omega)) x n``
+  (:func:`patch_damping`, M2 = second moment of the contact patch): it damps the
+  rocking of flat faces (cylinders on their ends, flat sides of grains), which the
+  one-point force alone leaves undamped.  The restoring torque of a tilted face
+  comes from the shift of ``x_c`` and is not derived from a potential; with the
+  patch dashpot it is damped (and the stability guard would catch growth).
+- Pre-checks: bounding spheres, then (non-spherical pairs) each centre against the
+  other body's body-frame bounding box.
 
 Contact law (one per pair, in SI)
 ---------------------------------
