@@ -38,6 +38,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+#: loose random rain, lowest layer 5 d above the floor, sites 1.2 d apart
+RAIN = {"mode": "rain", "drop_height": 5.0, "gap": 0.05, "jitter": 0.1}
 RESULTS = ROOT / "benchmarks" / "results" / "dem.md"
 
 
@@ -78,7 +80,8 @@ def engine_numbers(p):
 def case_perf1000(args):
     d = 1e-3
     cfg = {"container": {"kind": "cylinder", "diameter": 10e-3},
-           "insertion": {"mode": "rain", "drop_height": 5.0}, "output": {"interval": 0.0}}
+           "insertion": {"mode": "rain", "drop_height": 5.0, "gap": 0.05, "jitter": 0.1},
+           "material": {"law": args.law}, "threads": args.threads, "output": {"interval": 0.0}}
     walls = []
     for r in range(args.repeat):
         p, wall = run(spheres(d, 1000), "vacuum", cfg, seed=r)
@@ -92,8 +95,8 @@ def case_perf1000(args):
 def _box_pour(args, friction, n):
     d = 1e-3
     cfg = {"container": {"kind": "box", "size": [8 * d, 8 * d], "periodic_lateral": True},
-           "material": {"friction": friction, "restitution": 0.5},
-           "insertion": {"mode": "groups", "group_size": 10 * args.scale}, "output": {"interval": 0.0}}
+           "insertion": RAIN, "material": {"friction": friction, "restitution": 0.5, "law": args.law},
+           "threads": args.threads, "output": {"interval": 0.0}}
     p, wall = run(spheres(d, n), "vacuum", cfg, seed=1)
     prof, _ = profile(p, 8 * d / 160, d)
     return p, wall, prof
@@ -119,9 +122,9 @@ def _cyl_case(args, name, d, n):
 
     D = 10e-3
     cfg = {"container": {"kind": "cylinder", "diameter": D},
-           "material": {"friction": 0.3, "restitution": 0.5},
-           "insertion": {"mode": args.insertion, "group_size": 10 * args.scale, "drop_height": 1.0},
-           "output": {"interval": 0.0}}
+           "material": {"friction": 0.3, "restitution": 0.5, "law": args.law},
+           "insertion": RAIN if args.insertion == "rain" else {"mode": "groups", "group_size": 10 * args.scale},
+           "threads": args.threads, "output": {"interval": 0.0}}
     p, wall = run(spheres(d, n), "vacuum", cfg, seed=2)
     prof, _ = profile(p, min(d / 16, D / 200), d)
     eps = prof.attrs["mean_porosity"]
@@ -181,8 +184,9 @@ def case_plug(args):
     d = 1e-3
     out = {"case": "plug"}
     base = {"container": {"kind": "box", "size": [8 * d, 8 * d], "periodic_lateral": True},
-            "material": {"friction": 0.5, "restitution": 0.5},
-            "insertion": {"mode": "groups", "group_size": 10 * args.scale}, "output": {"interval": 0.0},
+            "material": {"friction": 0.5, "restitution": 0.5, "law": args.law}, "threads": args.threads,
+            "insertion": RAIN if args.insertion == "rain" else {"mode": "groups", "group_size": 10 * args.scale},
+            "output": {"interval": 0.0},
             "plug": {"u_over_umf": 0.5, "fluid_density": 1000.0, "viscosity": 1e-3}}
     for scene in ("vacuum", "plug"):
         vals = []
@@ -221,7 +225,9 @@ def main(argv=None):
     ap.add_argument("cases", nargs="+", help=f"cases: {', '.join(CASES)} or all")
     ap.add_argument("--repeat", type=int, default=1, help="timing repeats (median)")
     ap.add_argument("--scale", type=int, default=1, help="group size multiplier (faster pours)")
-    ap.add_argument("--insertion", default="groups", help="insertion mode of the cylinder cases")
+    ap.add_argument("--insertion", default="rain", help="insertion mode of the pours (rain or groups)")
+    ap.add_argument("--law", default="hertz", help="contact law (hertz or linear)")
+    ap.add_argument("--threads", default="auto", help="numba threads (a number or auto)")
     ap.add_argument("--n-box", type=int, default=800, help="grains of the periodic-box pours")
     ap.add_argument("--n-a", type=int, default=250, help="grains of case A")
     ap.add_argument("--n-b", type=int, default=1000, help="grains of case B")
@@ -232,6 +238,8 @@ def main(argv=None):
     ap.add_argument("--library", default=None, help="library.h5 for sand300")
     ap.add_argument("--write", action="store_true", help="append to benchmarks/results/dem.md")
     args = ap.parse_args(argv)
+    if args.threads != "auto":
+        args.threads = int(args.threads)
     names = list(CASES) if args.cases == ["all"] else args.cases
     results = []
     for name in names:

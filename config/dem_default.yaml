@@ -3,7 +3,7 @@
 seed: 0
 gravity: 9.81                # m/s^2, along -z
 dt: null                     # s; null = the engine's stable default (fraction of the contact duration)
-threads: auto                # numba threads of the DEM: a number, or auto (1 below 1000 grains, else all)
+threads: auto                # numba threads of the DEM: a number, or auto (1 below 20000 grains, else all)
 material:
   law: hertz                 # hertz | linear
   youngs_modulus: null       # Pa; null = engine default (settled-bed overlap < 0.5 % of d)
@@ -29,7 +29,7 @@ insertion:
   separate_tol: 0.005        # as_segmented: separate overlaps until below this x d
 stop:
   ke_rel: 1.0e-5             # at rest: mean KE per grain < ke_rel * m g d ...
-  speed_rel: 0.01            # ... and max speed < speed_rel * sqrt(g d)
+  speed_rel: 0.05            # ... and max speed < speed_rel * sqrt(g d) (5 mm/s for 1 mm grains)
   t_max: 10.0                # s, time limit (reported as stop reason "time limit")
   check_interval: 2.0e-3     # s between insertion / stop checks
   min_time: 0.0              # s, never stop before

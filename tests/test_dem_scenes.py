@@ -178,7 +178,7 @@ def test_vacuum_pour_settles_with_small_overlap_and_writes_frames(tmp_path):
     assert s["stop_reason"] == "at rest" and s["groups"] == 3 and p.n_particles == 30
     # default stiffness: settled-bed overlap below 0.5 % of d (issue 5)
     assert s["final_max_overlap_over_d"] < 0.005
-    assert np.all(np.linalg.norm(p.velocity, axis=1) < 0.01 * math.sqrt(9.81 * D))
+    assert np.all(np.linalg.norm(p.velocity, axis=1) < 0.05 * math.sqrt(9.81 * D))  # stop criterion
     assert p.position[:, 2].min() > 0.5 * D * (1 - 0.005)
     f = p.frames
     assert np.all(np.diff(f["count"]) >= 0) and f["count"][-1] == 30

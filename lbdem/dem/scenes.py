@@ -32,7 +32,9 @@ Stop criterion (after the last grain is in)
     ``speed_rel * sqrt(g d)`` (``m``, ``d`` the mean grain mass and diameter), both
     without interruption for ``rest_window * sqrt(d / g)``; else at the time limit
     ``t_max`` (the stop reason says which).  Defaults: ``1e-5 m g d``,
-    ``0.01 sqrt(g d)`` (1 mm/s for 1 mm grains), 2 ``sqrt(d / g)`` (20 ms).
+    ``0.05 sqrt(g d)`` (5 mm/s for 1 mm grains: a lone grain rolling on a flat floor
+    without rolling resistance never stops, and holds the stricter 1 mm/s off for
+    ever), 2 ``sqrt(d / g)`` (20 ms).
 
 Stability
     The engine's guard (:meth:`lbdem.dem.Simulation.check_stability`: energy growth
@@ -62,7 +64,7 @@ DEFAULTS = {
     "seed": 0,
     "gravity": 9.81,                 # m/s^2, along -z
     "dt": None,                      # s; None = the engine's stable default
-    "threads": "auto",               # numba threads of the DEM: int, or auto (1 below 1000 grains, else all)
+    "threads": "auto",               # numba threads of the DEM: int, or auto (1 below 20000 grains, else all)
     "material": {
         "law": "hertz",              # hertz | linear
         "youngs_modulus": None,      # Pa; None = engine default (settled overlap < 0.5 % d)
@@ -91,7 +93,7 @@ DEFAULTS = {
     },
     "stop": {
         "ke_rel": 1.0e-5,            # mean KE per grain below ke_rel * m g d
-        "speed_rel": 0.01,           # and max speed below speed_rel * sqrt(g d)
+        "speed_rel": 0.05,           # and max speed below speed_rel * sqrt(g d)
         "t_max": 10.0,               # s, time limit
         "check_interval": 2.0e-3,    # s between insertion/stop checks
         "min_time": 0.0,             # s, never stop before
@@ -457,8 +459,8 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
             present = ins.shape_ids[:n_in]
             sids, pos, quat = ins.next_group(float(sim.time), np.asarray(sim.positions).reshape(-1, 3), present)
             sim.add(sids, pos, quaternions=quat)
-            if auto_threads:  # thread start-up costs more than it saves on small beds
-                sim.threads = 1 if len(sim.positions) < 1000 else all_threads
+            if auto_threads:  # threads cost more than they save on small beds (see benchmarks/results/dem.md)
+                sim.threads = 1 if len(sim.positions) < 20000 else all_threads
             if ins.mode == "as_segmented":
                 n_sep.append(_separate(sim, ins, masses_shape, g, cfg, d_mean))
         if out_int > 0 and sim.time >= next_frame - 1e-12:
