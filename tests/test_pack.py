@@ -168,3 +168,50 @@ def test_particle_spec(tmp_path):
     bad.write_text("density: 2.5\nparticles:\n  - {shape: sphere, diameter: 1e-3, count: 3}\n")
     with pytest.raises(InputError, match="kg/m"):
         read_particle_spec(bad)
+
+
+def _ellipsoid_library(path, centre, q, a=(0.8e-3, 0.5e-3, 0.35e-3), h=0.05e-3):
+    """A one-grain library.h5 (lbdem.grains layout): an ellipsoid rotated by q at centre."""
+    from lbdem.dem.bodies import fibonacci_sphere
+    from lbdem.dem.scenes import quat_to_matrix
+    from lbdem.grains import Grain, Library, write_library
+
+    a = np.asarray(a)
+    R = quat_to_matrix(q)
+    n = int(np.ceil(2 * (a.max() + 4 * h) / h))
+    origin = np.asarray(centre) - (n - 1) / 2 * h  # lab (x, y, z) of the first voxel centre
+    ax = np.arange(n) * h
+    Z, Y, X = np.meshgrid(origin[2] + ax, origin[1] + ax, origin[0] + ax, indexing="ij")
+    P = np.stack([X - centre[0], Y - centre[1], Z - centre[2]], -1) @ R  # body coordinates
+    k0 = np.sqrt(((P / a) ** 2).sum(-1))
+    k1 = np.sqrt(((P / a**2) ** 2).sum(-1))
+    sdf = (k0 * (k0 - 1) / np.maximum(k1, 1e-30)).astype(np.float32)
+    V = 4 / 3 * math.pi * a.prod()
+    mom = V / 5 * np.array([a[1] ** 2 + a[2] ** 2, a[0] ** 2 + a[2] ** 2, a[0] ** 2 + a[1] ** 2])
+    g = Grain(id=7, mask=sdf < 0, sdf=sdf, origin=origin, spacing=np.array([h, h, h]),
+              nodes=fibonacci_sphere(400) * a, volume=V, centroid=np.asarray(centre, float),
+              moments=mom, orientation=np.asarray(q, float))
+    write_library(Library(grains=[g], voxel_size=(h, h, h), source="test"), path)
+    return g, origin, h
+
+
+def test_library_grain_voxelises_back_onto_its_segmented_voxels(tmp_path):
+    """Frames: a library grain placed at its segmented pose voxelises onto its own mask."""
+    q = _qrot([1, -0.5, 0.3], 0.7)
+    centre = np.array([2.0e-3, 2.0e-3, 2.0e-3])
+    g, origin, h = _ellipsoid_library(tmp_path / "lib.h5", centre, q)
+    src = read_source(tmp_path / "lib.h5", density=2650.0)
+    assert src.shapes[0]["kind"] == "levelset" and src.shapes[0]["grain_id"] == 7
+    assert np.allclose(src.segmented_positions[0], centre)
+    assert np.allclose(src.segmented_quaternions[0], q)
+    assert src.volumes()[0] == pytest.approx(g.volume)
+    # image grid aligned with the grain's grid: lo = first voxel centre - h/2 - k h
+    lo = origin - h / 2 - 10 * h
+    cont = {"kind": "periodic", "lo": list(lo), "hi": list(lo + 100 * h), "periodic": [True] * 3, "floor": False}
+    pk = Packing(src.shapes, [0], src.segmented_positions, src.segmented_quaternions, None, None, cont)
+    solid = ~voxelise(pk, h)["pore"].values
+    n = g.mask.shape[0]
+    mine = solid[10:10 + n, 10:10 + n, 10:10 + n]
+    assert solid.sum() == mine.sum()  # nothing outside the grain's own grid
+    assert (mine != g.mask).sum() < 0.06 * g.mask.sum()  # resampled level set: a surface shell
+    assert mine.sum() == pytest.approx(g.mask.sum(), rel=0.03)
