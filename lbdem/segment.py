@@ -13,8 +13,12 @@ find_container, denoise, split_grains, h_maxima_markers  the steps, usable alone
 
 Method
 ------
-1. Denoise with an edge-keeping filter (default: 3x3x3 median; options
-   ``bilateral`` (slice-wise), ``nlmeans``, ``tv``, ``gaussian``, ``none``).
+1. Denoise (default: a light Gaussian, sigma = 2/3 voxel; options the edge-keeping
+   ``median`` (3^3), ``bilateral`` (slice-wise), ``nlmeans``, ``tv``, and ``none``).
+   Measured on data_synth (benchmarks/results/segmentation.md): with the
+   volume-preserving threshold below, the light Gaussian matches more grains at
+   IoU >= 0.8 than the median (sphere-bed-C at 10 voxels per d: 96 % against 73 %),
+   because it averages noise without moving the 0.5-level of the blurred edges.
 2. Container: a cylindrical wall is found from the columns of the image whose grey
    level does not vary along z (wall and outside; a bed column alternates between
    grain and pore).  A circle is fitted to the wall columns; the annulus is the wall
@@ -88,7 +92,7 @@ from .io import normalise_voxel_size
 FILTERS = ("median", "bilateral", "nlmeans", "tv", "gaussian", "none")
 SPLITS = ("hmax", "snow")
 CONTAINERS = ("auto", "none", "cylinder")
-MIN_EFFECTIVENESS = 0.68  # Otsu between-class / total variance needed (one Gaussian phase: 2/pi = 0.64)
+MIN_EFFECTIVENESS = 0.655  # Otsu between-class / total variance needed (one Gaussian phase: 2/pi = 0.64)
 
 _DEFAULTS = dict(
     filter="median",
@@ -144,7 +148,7 @@ def denoise(image, method="median", size=3):
     if method == "none":
         return img.copy()
     if method == "median":
-        return ndi.median_filter(img, size=int(size))
+        return ndi.median_filter(img, size=int(round(size)))
     if method == "gaussian":
         return ndi.gaussian_filter(img, size / 3.0)
     lo, hi = np.percentile(img[::4, ::4, ::4], [0.5, 99.5])
@@ -225,8 +229,9 @@ def find_container(filtered, mode="auto"):
     centre = sub[:, cy0:ny - cy0, cx0:nx - cx0]
     t0 = _otsu(_subsample(centre, n=500_000))
     cvals = _subsample(centre, n=500_000)
-    p_bed, g_bed = np.median(cvals[cvals <= t0]), np.median(cvals[cvals > t0])
-    contrast = max(float(g_bed - p_bed), 1e-12)
+    p_bed = np.median(cvals[cvals <= t0])
+    # the 5-95 % range: class medians underestimate the contrast of a blurred fine bed
+    contrast = max(float(np.subtract(*np.percentile(cvals, [95, 5]))), 1e-12)
     homog = col_std < 0.12 * contrast
     corners = np.zeros((ny, nx), bool)
     ky, kx = max(1, ny // 16), max(1, nx // 16)
@@ -270,6 +275,11 @@ def find_container(filtered, mode="auto"):
                 prof = np.bincount(idx, col_mean.ravel(), bins.size + 1) / np.maximum(
                     np.bincount(idx, None, bins.size + 1), 1)
                 cen = np.append(bins, bins[-1] + 0.5) - 0.25  # centre of prof[k]
+                # the bed next to the wall is pore-rich: use its level 2-3 voxels inside
+                ring_in = (cen > ri - 3.0) & (cen < ri - 2.0)
+                if ring_in.any():
+                    bed_level = float(np.median(prof[ring_in]))
+                    half_in = 0.5 * (wall_level + bed_level)
                 s_in = 1.0 if wall_level > bed_level else -1.0
                 s_out = 1.0 if wall_level > dark else -1.0
                 near = (cen > ri - 4) & (cen < ro + 4)
@@ -523,10 +533,10 @@ def quaternion_to_rotation(q):
 
 
 # --------------------------------------------------------------------------- main
-def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container="auto",
+def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, container="auto",
             cupping=True, threshold="volume", min_size=None, hole_size=None, split="hmax",
-            h=0.2, dt_sigma=1.0, compactness=0.0, flood_smoothed=True, wall_margin=None, areas=True,
-            progress=None):
+            h=0.2, dt_sigma=1.0, compactness=0.0, flood_smoothed=True, wall_margin=None, halo=1.0,
+            areas=True, progress=None):
     """Segment a grey-level CT stack into grains, pore, container wall and outside.
 
     Parameters
@@ -536,10 +546,10 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
         (and ``origin``, ``source``) are used.
     voxel_size : float or (dz, dy, dx), m, optional
         Overrides the stack's attribute; required for a plain array.
-    filter : {"median", "bilateral", "nlmeans", "tv", "gaussian", "none"}
+    filter : {"gaussian", "median", "bilateral", "nlmeans", "tv", "none"}
         Denoising filter (see :func:`denoise`).
-    filter_size : int
-        Window of the filter, voxels.
+    filter_size : float
+        Window of the filter, voxels (gaussian: sigma = filter_size / 3).
     container : {"auto", "none", "cylinder"}
         Container / outside-of-sample masking (see :func:`find_container`).
     cupping : bool
@@ -570,6 +580,9 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     wall_margin : float, optional
         Thickness (voxels) of the layer next to the container wall that is left out
         when measuring the phase levels and the solid fraction.  Default 3.
+    halo : float
+        Fraction of the wall's blur halo (measured outside the wall) subtracted inside
+        it (1 = all, 0 = none).
     areas : bool
         Compute surface areas (marching cubes per grain).
     progress : lbdem.progress.Progress, optional
@@ -591,7 +604,7 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
     opts = dict(filter=filter, filter_size=filter_size, container=container, cupping=bool(cupping),
                 threshold=threshold, min_size=min_size, hole_size=hole_size, split=split, h=h,
                 dt_sigma=dt_sigma, compactness=compactness, flood_smoothed=flood_smoothed,
-                wall_margin=wall_margin)
+                wall_margin=wall_margin, halo=halo)
     if filter not in FILTERS:
         raise ParameterError(f"filter={filter!r} is unknown; use one of {', '.join(FILTERS)}")
     if split not in SPLITS:
@@ -649,6 +662,7 @@ def segment(stack, *, voxel_size=None, filter="median", filter_size=3, container
             ring_i = sample2d & (dist_in >= b0) & (dist_in < b0 + 0.5)
             if ring_o.sum() >= 4 and ring_i.any():
                 corr2d[ring_i] = max(float(np.median(f[:, ring_o][:: max(1, nz // 32)])) - base, 0.0)
+        corr2d *= float(halo)
         f -= corr2d[None]
         cont["halo_max"] = float(corr2d.max())
     else:

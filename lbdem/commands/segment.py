@@ -22,9 +22,9 @@ def add_arguments(p):
     p.add_argument("stack", help="CT stack (.tif, TIFF slices, .raw, .mhd, .h5, .nc, .npy)")
     p.add_argument("--out", required=True, help="output segmentation file (seg.h5)")
     g = p.add_argument_group("segmentation")
-    g.add_argument("--filter", choices=FILTERS, default="median",
-                   help="denoising filter (median is the fast default; nlmeans/bilateral are slow)")
-    g.add_argument("--filter-size", type=int, default=3, metavar="VOXELS",
+    g.add_argument("--filter", choices=FILTERS, default="gaussian",
+                   help="denoising filter: gaussian (default, sigma = size/3 voxels: the most accurate with the volume-preserving threshold), median, tv; nlmeans/bilateral are slow")
+    g.add_argument("--filter-size", type=float, default=2.0, metavar="VOXELS",
                    help="filter window, voxels")
     g.add_argument("--container", choices=CONTAINERS, default="auto",
                    help="mask a cylindrical container wall and the outside (auto: if found)")
