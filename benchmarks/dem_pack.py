@@ -49,12 +49,29 @@ def spheres(d, n, density=2500.0):
     return ParticleSource([{"kind": "sphere", "radius": d / 2}], np.array([n]), density, description=f"{n} spheres d={d:g} m")
 
 
-def run(source, scene="vacuum", cfg=None, seed=0):
-    from lbdem.pack import pack
+SAVE = Path("/tmp/lbdem_dem_bench")
+
+
+def run(source, scene="vacuum", cfg=None, seed=0, tag=None):
+    from lbdem.pack import pack, write_packing
 
     t0 = time.perf_counter()
     p = pack(source, scene, cfg or {}, seed=seed, progress=False)
-    return p, time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    if tag:
+        SAVE.mkdir(exist_ok=True)
+        write_packing(SAVE / f"{tag}.h5", p)
+    return p, wall
+
+
+def bulk_porosity(prof):
+    """Porosity over the whole cross-section (wall region included) of the central heights:
+    the quantity Benyahia-O'Neill correlate (no floor, no free surface)."""
+    m = prof.attrs["margin"]
+    H = prof.attrs["bed_height"]
+    zr = prof["z_norm"].values * H
+    sel = (zr >= m) & (zr <= H - m)
+    return float(np.nanmean(prof["porosity_z"].values[sel]))
 
 
 def profile(p, vs, d):
@@ -84,12 +101,17 @@ def case_perf1000(args):
            "material": {"law": args.law}, "threads": args.threads, "output": {"interval": 0.0}}
     walls = []
     for r in range(args.repeat):
-        p, wall = run(spheres(d, 1000), "vacuum", cfg, seed=r)
+        p, wall = run(spheres(d, 1000), "vacuum", cfg, seed=r, tag=f"perf1000_{r}")
         walls.append(wall)
     e = engine_numbers(p)
+    from lbdem.analysis import radial_first_minimum
+    from lbdem.references import benyahia_oneill
+
     prof, _ = profile(p, d / 20, d)
-    return {"case": "perf1000", "wall_s_median": float(np.median(walls)), "walls": walls, **e,
-            "mean_porosity": prof.attrs["mean_porosity"], "target": "rest in < 60 s, overlap < 0.5 % d"}
+    return {"case": "perf1000 (= case B geometry)", "wall_s_median": float(np.median(walls)), "walls": walls, **e,
+            "mean_porosity_bed": prof.attrs["mean_porosity"], "bulk_porosity": bulk_porosity(prof),
+            "benyahia_oneill": benyahia_oneill(10.0), "radial_first_min_d": radial_first_minimum(prof, d),
+            "target": "rest in < 60 s, overlap < 0.5 % d"}
 
 
 def _box_pour(args, friction, n):
@@ -97,7 +119,7 @@ def _box_pour(args, friction, n):
     cfg = {"container": {"kind": "box", "size": [8 * d, 8 * d], "periodic_lateral": True},
            "insertion": RAIN, "material": {"friction": friction, "restitution": 0.5, "law": args.law},
            "threads": args.threads, "output": {"interval": 0.0}}
-    p, wall = run(spheres(d, n), "vacuum", cfg, seed=1)
+    p, wall = run(spheres(d, n), "vacuum", cfg, seed=1, tag=f"box_mu{friction}")
     prof, _ = profile(p, 8 * d / 160, d)
     return p, wall, prof
 
@@ -125,9 +147,9 @@ def _cyl_case(args, name, d, n):
            "material": {"friction": 0.3, "restitution": 0.5, "law": args.law},
            "insertion": RAIN if args.insertion == "rain" else {"mode": "groups", "group_size": 10 * args.scale},
            "threads": args.threads, "output": {"interval": 0.0}}
-    p, wall = run(spheres(d, n), "vacuum", cfg, seed=2)
+    p, wall = run(spheres(d, n), "vacuum", cfg, seed=2, tag=name)
     prof, _ = profile(p, min(d / 16, D / 200), d)
-    eps = prof.attrs["mean_porosity"]
+    eps = bulk_porosity(prof)
     bo = benyahia_oneill(D / d)
     rmin = radial_first_minimum(prof, d)
     return {"case": name, "d": d, "D_over_d": D / d, "mean_porosity": eps, "benyahia_oneill": bo,
@@ -191,7 +213,7 @@ def case_plug(args):
     for scene in ("vacuum", "plug"):
         vals = []
         for seed in range(args.repeat):
-            p, wall = run(spheres(d, args.n_box), scene, base, seed=seed)
+            p, wall = run(spheres(d, args.n_box), scene, base, seed=seed, tag=f"plugcmp_{scene}_{seed}")
             prof, _ = profile(p, 8 * d / 160, d)
             vals.append(prof.attrs["central_porosity"])
         out[scene] = {"porosity_central": vals, "mean": float(np.mean(vals)), "wall_s": wall,

@@ -213,5 +213,5 @@ def test_library_grain_voxelises_back_onto_its_segmented_voxels(tmp_path):
     n = g.mask.shape[0]
     mine = solid[10:10 + n, 10:10 + n, 10:10 + n]
     assert solid.sum() == mine.sum()  # nothing outside the grain's own grid
-    assert (mine != g.mask).sum() < 0.06 * g.mask.sum()  # resampled level set: a surface shell
-    assert mine.sum() == pytest.approx(g.mask.sum(), rel=0.03)
+    assert (mine != g.mask).sum() < 0.02 * g.mask.sum()  # resampled level set: a surface shell (0.8 %)
+    assert mine.sum() == pytest.approx(g.mask.sum(), rel=0.015)
