@@ -120,8 +120,12 @@ class Report:
                  f"{m['threads']} numba threads; **machine shared with other engineers' jobs** "
                  "(run times are indicative; they move with the load)")
         L.append(f"- command: `{m['cmd']}`")
-        L.append(f"- parts run: {m['parts']}; SC cell sides: {m['Ls']}" + ("" if m["full"] else
-                 " (L = 96 not run; it needs `--full`)"))
+        done_L = sorted({r["L"] for r in self.sc})
+        L.append(f"- parts requested: {m['parts']}; SC cell sides requested: {m['Ls']}" + ("" if m["full"] else
+                 " (L = 96 not requested; it needs `--full`)"))
+        L.append(f"- rows finished so far: SC arrays {len(self.sc)} (L = {', '.join(map(str, done_L)) or '-'}), "
+                 f"tau study {len(self.tau)}/6, packs {len(self.pack)}" + ("" if m.get("finished") else
+                 "; **run still going or interrupted: the rows below are what it finished**"))
         L.append(f"- solver: `lbdem.lbm.permeability`, periodic, body force along z, tol {m['tol']:g}, "
                  f"max steps {m['max_steps']}, float64")
         L.append("")
@@ -316,6 +320,8 @@ def main(argv=None):
     if "sc" in parts:
         for L in Ls[1:]:
             do_sc(L)
+    meta["finished"] = True
+    rep.write()
     print(rep.text())
     return 0
 
