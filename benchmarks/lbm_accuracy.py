@@ -108,14 +108,17 @@ def _g(d, key, fmt="{}", default="n/a"):
 class Report:
     """Collects rows and rewrites the markdown file after each case."""
 
-    def __init__(self, path, meta):
+    def __init__(self, path, meta, append=False):
         self.path = Path(path) if path else None
         self.meta = meta
         self.sc, self.tau, self.pack = [], [], []
+        # with append, this run's tables go below what the file already holds
+        self.base = self.path.read_text() if (append and self.path and self.path.exists()) else ""
 
     def text(self):
         m = self.meta
-        L = ["# LBM accuracy: permeability against exact and published references", ""]
+        L = ["# LBM accuracy: permeability against exact and published references", ""] if not self.base else [
+            "", "---", "", "# Further run (appended)", ""]
         L.append(f"- date: {m['date']}; commit {m['commit']}; machine: {m['cpu']}, nproc {m['nproc']}, "
                  f"{m['threads']} numba threads; **machine shared with other engineers' jobs** "
                  "(run times are indicative; they move with the load)")
@@ -138,7 +141,7 @@ class Report:
             L.append("| L | c nominal | c voxelised | a (vox) | K (Z&H) | k_ref (vox^2) | k LBM (vox^2) | error % | "
                      "careful code % | tolerance % | result | steps | converged | run time s |")
             L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-            for r in self.sc:
+            for r in sorted(self.sc, key=lambda r: (r["L"], r["c"])):
                 if "error_msg" in r:
                     L.append(f"| {r['L']} | {r['c']} | {r['c_vox']:.4f} | {r['a']:.3f} | | | | error: {r['error_msg']} |"
                              + " |" * 6)
@@ -215,7 +218,7 @@ class Report:
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(self.path) as tmp:
-            Path(tmp).write_text(self.text())
+            Path(tmp).write_text(self.base + self.text())
 
 
 def _attempt(row, fn):
@@ -237,6 +240,7 @@ def main(argv=None):
     p.add_argument("--max-steps", type=int, default=200000, help="step limit per solve")
     p.add_argument("--threads", type=int, default=None, help="numba threads (default: NUMBA_NUM_THREADS)")
     p.add_argument("--out", default=str(HERE / "results" / "lbm_accuracy.md"), help="markdown output ('' = none)")
+    p.add_argument("--append", action="store_true", help="append this run's tables to --out instead of replacing it")
     a = p.parse_args(argv)
 
     import numba
@@ -250,13 +254,14 @@ def main(argv=None):
     if a.full and 96 not in Ls:
         Ls.append(96)
     parts = a.parts.split(",")
-    cs = [float(c) for c in a.cs.split(",")]
+    # densest first: the dilute arrays take the most steps to converge
+    cs = sorted((float(c) for c in a.cs.split(",")), reverse=True)
     meta = {"date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "commit": _commit(),
             "cpu": _cpu_model(), "nproc": os.cpu_count(), "threads": numba.get_num_threads(), "parts": ", ".join(parts),
             "Ls": ", ".join(map(str, Ls)) if "sc" in parts else "-", "full": a.full or "sc" not in parts,
             "tol": a.tol, "max_steps": a.max_steps,
             "cmd": "python benchmarks/lbm_accuracy.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-    rep = Report(a.out, meta)
+    rep = Report(a.out, meta, append=a.append)
 
     def sc_row(L, c, collision="trt", tau=1.0):
         pore, rad, cv = geometry.sc_array(L, c)
