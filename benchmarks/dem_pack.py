@@ -88,8 +88,11 @@ def engine_numbers(p):
         "grains": p.n_particles, "sim_time_s": p.time, "steps": s["steps"], "dt_s": s["dt"],
         "stop": s["stop_reason"], "wall_s": s["wall_time_run_s"],
         "particle_steps_per_s": s["particle_steps"] / max(s["wall_time_run_s"], 1e-9),
-        "contact_evals_per_s": (st.get("contact_evaluations") or st.get("node_evaluations") or 0)
-        / max(s["wall_time_run_s"], 1e-9),
+        "node_evals_per_s": (st.get("node_evals") or 0) / max(s["wall_time_run_s"], 1e-9),
+        # every pair of the Verlet list is evaluated each step; the final list size x steps
+        # over the wall time estimates the pair (contact-candidate) evaluations per second
+        "pair_evals_per_s_est": s.get("pair_list_size", 0) * s["steps"] / max(s["wall_time_run_s"], 1e-9),
+        "final_contacts": s.get("final_contacts"), "stiffness": s.get("stiffness_text"),
         "overlap_over_d": s["final_max_overlap_over_d"], "stats": st,
     }
 
@@ -144,15 +147,15 @@ def _cyl_case(args, name, d, n):
 
     D = 10e-3
     cfg = {"container": {"kind": "cylinder", "diameter": D},
-           "material": {"friction": 0.3, "restitution": 0.5, "law": args.law},
+           "material": {"friction": args.cyl_friction, "restitution": 0.5, "law": args.law},
            "insertion": RAIN if args.insertion == "rain" else {"mode": "groups", "group_size": 10 * args.scale},
            "threads": args.threads, "output": {"interval": 0.0}}
-    p, wall = run(spheres(d, n), "vacuum", cfg, seed=2, tag=name)
+    p, wall = run(spheres(d, n), "vacuum", cfg, seed=2, tag=f"{name}_mu{args.cyl_friction}")
     prof, _ = profile(p, min(d / 16, D / 200), d)
     eps = bulk_porosity(prof)
     bo = benyahia_oneill(D / d)
     rmin = radial_first_minimum(prof, d)
-    return {"case": name, "d": d, "D_over_d": D / d, "mean_porosity": eps, "benyahia_oneill": bo,
+    return {"case": name, "friction": args.cyl_friction, "d": d, "D_over_d": D / d, "mean_porosity": eps, "benyahia_oneill": bo,
             "error": eps - bo, "radial_first_min_d": rmin,
             "ok": abs(eps - bo) <= 0.02 and 0.4 <= rmin <= 0.6, "wall_s": wall, **engine_numbers(p)}
 
@@ -231,9 +234,9 @@ def case_sand300(args):
         return {"case": "sand300", "skipped": "no --library given"}
     src = read_source(args.library, density=2650.0, count=300)
     nodes = float(np.mean([len(s["nodes"]) for s in src.shapes]))
-    cfg = {"container": {"kind": "box", "size": [12 * src.mean_diameter()] * 2, "periodic_lateral": True},
-           "insertion": {"mode": "groups"}, "output": {"interval": 0.0}}
-    p, wall = run(src, "vacuum", cfg, seed=4)
+    cfg = {"container": {"kind": "box", "size": [8 * src.mean_diameter()] * 2, "periodic_lateral": True},
+           "insertion": RAIN, "threads": args.threads, "output": {"interval": 0.0}}
+    p, wall = run(src, "vacuum", cfg, seed=4, tag="sand300")
     prof, _ = profile(p, src.mean_diameter() / 16, src.mean_diameter())
     return {"case": "sand300", "mean_nodes": nodes, "wall_s": wall, "ok": wall < 300,
             "porosity_central": prof.attrs["central_porosity"], **engine_numbers(p)}
@@ -248,6 +251,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=1, help="timing repeats (median)")
     ap.add_argument("--scale", type=int, default=1, help="group size multiplier (faster pours)")
     ap.add_argument("--insertion", default="rain", help="insertion mode of the pours (rain or groups)")
+    ap.add_argument("--cyl-friction", type=float, default=0.3, help="friction of the cylinder cases")
     ap.add_argument("--law", default="hertz", help="contact law (hertz or linear)")
     ap.add_argument("--threads", default="auto", help="numba threads (a number or auto)")
     ap.add_argument("--n-box", type=int, default=800, help="grains of the periodic-box pours")
