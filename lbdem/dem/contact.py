@@ -326,6 +326,12 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
     ty = Rb[1] * dx + Rb[4] * dy + Rb[7] * dz
     tz = Rb[2] * dx + Rb[5] * dy + Rb[8] * dz
     bb = sbound[sb] * sbound[sb]
+    # offset of B's centre in A's frame: nodes farther than bound_B from it are skipped
+    # before the full transform (|n - e|^2 > bound_B^2)
+    ex = -(Ra[0] * dx + Ra[3] * dy + Ra[6] * dz)
+    ey = -(Ra[1] * dx + Ra[4] * dy + Ra[7] * dz)
+    ez = -(Ra[2] * dx + Ra[5] * dy + Ra[8] * dz)
+    thr = bb - (ex * ex + ey * ey + ez * ez)
     dmax = 0.0
     sw = 0.0
     gxs = 0.0
@@ -346,6 +352,8 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
         ax = nodes[k, 0]
         ay = nodes[k, 1]
         az = nodes[k, 2]
+        if ax * (ax - 2.0 * ex) + ay * (ay - 2.0 * ey) + az * (az - 2.0 * ez) > thr:
+            continue
         px = m00 * ax + m01 * ay + m02 * az + tx
         py = m10 * ax + m11 * ay + m12 * az + ty
         pz = m20 * ax + m21 * ay + m22 * az + tz
