@@ -215,3 +215,8 @@ def test_library_grain_voxelises_back_onto_its_segmented_voxels(tmp_path):
     assert solid.sum() == mine.sum()  # nothing outside the grain's own grid
     assert (mine != g.mask).sum() < 0.02 * g.mask.sum()  # resampled level set: a surface shell (0.8 %)
     assert mine.sum() == pytest.approx(g.mask.sum(), rel=0.015)
+    # packing.h5 keeps the level set itself (and the reference to the library)
+    write_packing(tmp_path / "p.h5", pk)
+    back = read_packing(tmp_path / "p.h5")
+    assert back.shapes[0]["library"] == str(tmp_path / "lib.h5") and back.shapes[0]["grain_id"] == 7
+    assert np.array_equal(~voxelise(back, h)["pore"].values, solid)
