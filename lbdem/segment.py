@@ -315,8 +315,8 @@ def _fit_levels(raw, solid_guess, core2d, r2d, cupping=True, n=400_000, seed=1):
     """Fit the pore and grain grey levels of the raw stack (2-D maps against the radius).
 
     Phase-pure voxels are those at least ``d`` voxels from the surface of the current
-    binary image (``d`` = 4, or less where the phase is too thin to hold 2000 such
-    voxels); their raw grey levels are fitted by least squares as polynomials in
+    binary image and from the image faces (``d`` = 4, or less where the phase is too
+    thin to hold 2000 such voxels); their raw grey levels are fitted by least squares as polynomials in
     ``q = (r / r_max)^2`` (``a + b q + c q^2`` when ``cupping``, else a constant), for
     pore and grain separately.  Raw (unfiltered) values keep the noise symmetric, so
     the fit is unbiased; the distance keeps the blur of the other phase out.
@@ -334,6 +334,14 @@ def _fit_levels(raw, solid_guess, core2d, r2d, cupping=True, n=400_000, seed=1):
         dist = _edt(phase)
         for d in (4.0, 3.0, 2.5, 2.0, 1.5, 1.0):
             pure = (dist >= d) & core3
+            # the image faces are not phase boundaries: grains beyond them blur in
+            k = int(np.ceil(d))
+            for ax in range(3):
+                sl = [slice(None)] * 3
+                sl[ax] = slice(0, k)
+                pure[tuple(sl)] = False
+                sl[ax] = slice(raw.shape[ax] - k, None)
+                pure[tuple(sl)] = False
             npure = int(pure.sum())
             if npure >= 2000:
                 break
