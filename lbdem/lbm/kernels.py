@@ -172,12 +172,13 @@ def aa_even(f, N, n0, n1, omp, omm, F0, F1, F2):
 
 
 @njit(cache=True, parallel=True, fastmath=True, error_model="numpy")
-def aa_odd(f, idx, N, n0, n1, omp, omm, F0, F1, F2):
+def aa_odd(f, idx, runs, N, n0, n1, omp, omm, F0, F1, F2):
     """One odd AA step (gather through ``idx``, collide, scatter) on nodes [n0, n1).
 
     ``idx[q - 1, n]`` is the flat index ``R[q, n]`` (see the module docstring).
-    Runs of consecutive indices (the usual case along the fastest axis) are
-    detected per vector and copied as contiguous blocks.
+    Bit ``q - 1`` of ``runs[v]`` (from :func:`run_masks` for the same ``n0, n1``)
+    says that the V indices of direction q in vector v are consecutive (the usual
+    case along the fastest axis): those are copied as contiguous blocks.
     """
     ap = 1.0 - 0.5 * omp
     am = 1.0 - 0.5 * omm
@@ -185,24 +186,18 @@ def aa_odd(f, idx, N, n0, n1, omp, omm, F0, F1, F2):
     ntask = (nv + CH - 1) // CH
     for b in prange(ntask):
         buf = np.empty(38 * V, f.dtype)
-        runs = np.empty(18, np.bool_)
         for vv in range(b * CH, min(nv, b * CH + CH)):
             lo = n0 + vv * V
             m = min(V, n1 - lo)
             for l in range(m):
                 buf[l] = f[np.uint64(lo + l)]
+            mk = runs[vv]
             for q in range(1, 19):
                 r0 = idx[q - 1, lo]
-                run = m == V
-                if run:
-                    for l in range(V):
-                        run &= idx[q - 1, np.uint64(lo + l)] == r0 + l
-                if run:
-                    runs[q - 1] = True
+                if (mk >> (q - 1)) & 1:
                     for l in range(V):
                         buf[q * V + l] = f[np.uint64(r0 + l)]
                 else:
-                    runs[q - 1] = False
                     for l in range(m):
                         buf[q * V + l] = f[np.uint64(idx[q - 1, np.uint64(lo + l)])]
             for l in range(m, V):
@@ -322,12 +317,36 @@ def aa_odd(f, idx, N, n0, n1, omp, omm, F0, F1, F2):
             for q in range(1, 19):
                 o = q + 1 if q % 2 == 1 else q - 1
                 r0 = idx[o - 1, lo]
-                if runs[o - 1]:
+                if (mk >> (o - 1)) & 1:
                     for l in range(V):
                         f[np.uint64(r0 + l)] = buf[(19 + q) * V + l]
                 else:
                     for l in range(m):
                         f[np.uint64(idx[o - 1, np.uint64(lo + l)])] = buf[(19 + q) * V + l]
+
+
+@njit(cache=True, parallel=True)
+def run_masks(idx, n0, n1):
+    """Per vector of V nodes starting at ``n0 + v * V``: bit ``q - 1`` set when
+    ``idx[q - 1, lo : lo + V]`` are V consecutive integers (full vectors only)."""
+    nv = (n1 - n0 + V - 1) // V
+    out = np.zeros(max(nv, 1), np.uint32)
+    for v in prange(nv):
+        lo = n0 + v * V
+        if lo + V > n1:
+            continue
+        mk = 0
+        for q in range(1, 19):
+            r0 = idx[q - 1, lo]
+            ok = True
+            for l in range(1, V):
+                if idx[q - 1, lo + l] != r0 + l:
+                    ok = False
+                    break
+            if ok:
+                mk |= 1 << (q - 1)
+        out[v] = mk
+    return out
 
 
 @njit(cache=True)

@@ -129,9 +129,11 @@ class Solver:
         Bytes the layout moves per fluid-node update, averaged over an even and
         an odd step: distributions read and written (2 x 19 x itemsize) on both
         steps, plus the 18 indices (4 or 8 bytes) read on the odd step, i.e.
-        ``38 s + 9 i`` (340 B for float64/int32, 188 B for float32/int32).
+        ``38 s + 9 i`` (340 B for float64/int32, 188 B for float32/int32); the
+        per-vector run masks (4 bytes per V = 16 nodes) are not counted.
     nbytes : int
-        Bytes of all solver arrays (distributions + index table + node positions).
+        Bytes of all solver arrays (distributions, index table, node positions, run
+        masks).
     steps_done : int
 
     Examples
@@ -240,6 +242,10 @@ class Solver:
         self.bytes_per_update = 38 * itemsize + 9 * np.dtype(ityp).itemsize
         self.nbytes = int(self.f.nbytes + self.idx.nbytes + self.pos.nbytes + self.layer_start.nbytes)
         self.removed_nodes = removed
+        self._masks = {}
+        for n0, n1, _ in self._ranges():
+            self._run_masks(n0, n1)
+        self.nbytes += sum(m.nbytes for m in self._masks.values())
         self._compile()
 
     def _compile(self):
@@ -247,7 +253,7 @@ class Solver:
         compilation counts as setup, not as stepping time."""
         f, idx, N = self.f, self.idx, self.n_fluid
         kernels.aa_even(f, N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
-        kernels.aa_odd(f, idx, N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
+        kernels.aa_odd(f, idx, self._run_masks(0, 0), N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
         kernels.moment_sums(f, N, 0, 0, False, 0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ state
@@ -270,6 +276,13 @@ class Solver:
             return [(0, N, F)]
         return [r for r in ((0, a, 0.0), (a, b, F), (b, N, 0.0)) if r[1] > r[0]]
 
+    def _run_masks(self, n0, n1):
+        key = (n0, n1)
+        m = self._masks.get(key)
+        if m is None:
+            m = self._masks[key] = kernels.run_masks(self.idx, n0, n1)
+        return m
+
     def step(self, n=1):
         """Advance ``n`` whole LB steps (collide + stream + bounce-back)."""
         import numba
@@ -287,13 +300,14 @@ class Solver:
             omp, omm = self.method.omega_plus, self.method.omega_minus
             f, idx, N = self.f, self.idx, self.n_fluid
             ranges = self._ranges()
+            masks = [self._run_masks(n0, n1) for n0, n1, _ in ranges]
             for _ in range(n):
                 if self.steps_done % 2 == 0:
                     for n0, n1, F in ranges:
                         kernels.aa_even(f, N, n0, n1, omp, omm, F, 0.0, 0.0)
                 else:
-                    for n0, n1, F in ranges:
-                        kernels.aa_odd(f, idx, N, n0, n1, omp, omm, F, 0.0, 0.0)
+                    for (n0, n1, F), runs in zip(ranges, masks):
+                        kernels.aa_odd(f, idx, runs, N, n0, n1, omp, omm, F, 0.0, 0.0)
                 self.steps_done += 1
         finally:
             if threads is not None:
