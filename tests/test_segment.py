@@ -169,14 +169,16 @@ def test_seg_file_round_trip_and_layout(tmp_path, bed_a):
 
 def test_profiles_use_the_analysis_function(bed_a):
     _, truth, seg = bed_a
-    prof = S.seg_profiles(seg)
+    d = truth.attrs["sphere_diameter"]
+    prof = S.seg_profiles(seg, grain_diameter=d)
     assert prof.attrs["mean_porosity"] == pytest.approx(seg.attrs["porosity"], abs=0.01)
     assert "porosity_r" in prof  # radial profile of a cylindrical bed
     from lbdem.analysis import porosity_profiles
 
     t = truth["labels"].values
-    ref = porosity_profiles(t == 0, seg.attrs["voxel_size"], sample=t >= 0)
-    assert prof.attrs["central_porosity"] == pytest.approx(ref.attrs["central_porosity"], abs=0.02)
+    ref = porosity_profiles(t == 0, seg.attrs["voxel_size"], sample=t >= 0, grain_diameter=d)
+    assert prof.attrs["mean_porosity"] == pytest.approx(ref.attrs["mean_porosity"], abs=0.01)
+    assert prof.attrs["central_porosity"] == pytest.approx(ref.attrs["central_porosity"], abs=0.01)
 
 
 @pytest.mark.parametrize("kind", ["uniform", "noise", "specks"])
