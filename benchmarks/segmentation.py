@@ -67,8 +67,10 @@ HEAD = ("| case | shape (z y x) | porosity (true) | porosity error | true grains
 
 _TIMING = r"""
 import resource, sys, time, json, numpy as np
-import numba, scipy.ndimage, skimage.segmentation
-from lbdem.segment import segment
+import numba, scipy.ndimage, skimage.segmentation, skimage.measure, skimage.filters, xarray, h5py
+from lbdem.segment import segment, h_maxima_markers
+h_maxima_markers(np.random.default_rng(0).random((8, 8, 8)).astype(np.float32), np.ones((8, 8, 8), bool), 0.2)
+segment((10000 + 20000 * (np.indices((24, 24, 24)).sum(0) % 8 < 4)).astype(np.uint16), voxel_size=1e-5)
 a = np.load(sys.argv[1], mmap_mode=None)
 def rss():
     return int(open('/proc/self/statm').read().split()[1]) * 4096
@@ -144,7 +146,7 @@ def main(argv=None):
     base = np.median([r["base"] for r in res])
     nv = n ** 3
     lines += ["", f"## Cost: sand-250 at {n}^3 (uint16), default options, {len(res)} runs (medians)", "",
-              "| wall time (s) | CPU time (s) | peak RSS (MiB) | RSS before (MiB) | bytes/voxel above that | grains |",
+              "| wall time (s) | CPU time (s) | peak RSS (MiB) | RSS with stack and libraries loaded (MiB) | bytes/voxel above that | grains |",
               "|---|---|---|---|---|---|",
               f"| {wall:.1f} | {cpu:.1f} | {peak / 2**20:.0f} | {base / 2**20:.0f} | {(peak - base) / nv:.1f} | "
               f"{res[0]['n']} |", "",
