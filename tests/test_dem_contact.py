@@ -247,3 +247,20 @@ def test_newton_third_law_between_nonspherical_bodies():
     np.testing.assert_allclose(F[0], -F[1], atol=1e-12 * np.abs(F).max())
     Ltot = sim.torques.sum(axis=0) + np.cross(sim.positions, F).sum(axis=0)
     assert np.linalg.norm(Ltot) < 1e-9 * np.abs(F).max() * 1e-3
+
+
+def test_twisting_friction_stops_a_spinning_sphere_at_the_model_rate():
+    # a sphere spinning about the floor normal: torque 2/3 mu F_n a, a = sqrt(r delta),
+    # delta = m g / k_n  ->  d omega / dt = -(2/3) mu m g a / I
+    mu = 0.3
+    sim = Simulation([SphereShape(D / 2)], Material(RHO, law="linear", friction=mu), Container.box((0, 0, 0), (0.01, 0.01, 0.01)),
+                     progress=False, threads=1)
+    m = RHO * math.pi / 6 * D**3
+    delta = m * G / sim.stiffness
+    sim.add([0], [[0.005, 0.005, 0.5 * D - delta]], omegas=[[0, 0, 60.0]])
+    sim.run(max_time=0.005, until_rest=False)
+    w0, t0 = sim.omegas[0, 2], sim.time
+    sim.run(max_time=0.05, until_rest=False)
+    rate = (sim.omegas[0, 2] - w0) / (sim.time - t0)
+    expected = -(2 / 3) * mu * m * G * math.sqrt(0.5 * D * delta) / (0.4 * m * (0.5 * D) ** 2)
+    assert rate == pytest.approx(expected, rel=0.03)

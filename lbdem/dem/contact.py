@@ -47,7 +47,11 @@ Tangential: incremental spring ``dF_e = -k_t v_t dt`` with ``k_t = r_t k_n``
 (linear) or ``8 G* sqrt(R* delta)`` (Mindlin; on unloading ``F_e`` shrinks with
 ``k_t``, so that the spring never creates energy); ``F_e`` is history per contact,
 rotated into the current tangent plane each step; dashpot ``a sqrt(m* k_t)``;
-Coulomb limit ``|F_t| <= mu F_n`` (sliding sets ``F_e`` to the limiting force).  Rolling resistance
+Coulomb limit ``|F_t| <= mu F_n`` (sliding sets ``F_e`` to the limiting force).
+Twisting (spinning) friction: elastic-plastic torque about n with stiffness
+``k_t a^2 / 2`` and limit ``2/3 mu F_n a`` (a = contact radius: ``sqrt(R* delta)``, or
+from the patch of penetrating nodes), so that a grain cannot spin for ever about a
+contact normal (point contacts otherwise leave that rotation free).  Rolling resistance
 (optional): elastic-plastic spring torque ``k_r = 2.25 S mu_r^2 R*^2`` on the
 relative rolling rotation, limited to ``mu_r R* F_n``.
 
@@ -77,7 +81,7 @@ from .broadphase import min_image
 P_DT, P_GX, P_GY, P_GZ, P_LAW, P_KN, P_KTR, P_ES, P_GS, P_DAMP, P_MU, P_MUW, P_MUR, P_CAP = range(14)
 N_PARAMS = 14
 LAW_LINEAR, LAW_HERTZ = 0, 1
-HIST = 7  # history columns: tangential elastic force (3), rolling torque (3), last overlap
+HIST = 8  # history: tangential elastic force (3), rolling torque (3), last overlap, twisting torque
 
 
 # --------------------------------------------------------------------------- calibration
@@ -712,7 +716,7 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
 
 # --------------------------------------------------------------------------- contact law
 @njit(cache=True)
-def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu, P, hist, row, flag):
+def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu, P, hist, row, flag, a2):
     """Force on body i (and rolling torque on i) for one contact; updates history.
 
     Parameters
@@ -723,6 +727,7 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
     meff, reff : effective mass (kg) and radius (m)
     dcap : overlap limit of an initial overlap, m
     mu : friction coefficient
+    a2 : squared contact radius (m^2), for the twisting friction
     P : parameter vector; hist (.., 6), flag (..,): history arrays; row: their row
 
     Returns
@@ -851,6 +856,21 @@ def contact_law(delta, nx, ny, nz, vx, vy, vz, wx, wy, wz, meff, reff, dcap, mu,
         hist[row, 5] = mz
         if kr > 0.0:
             energy += 0.5 * (mx * mx + my * my + mz * mz) / kr
+    # twisting (spinning) friction: elastic-plastic torque about n, stiffness
+    # k_t a^2 / 2 of a circular contact of radius a, limited to 2/3 mu F_n a
+    ktw = 0.5 * kt * a2
+    mt = hist[row, 7] - ktw * (wx * nx + wy * ny + wz * nz) * dt
+    mtl = 2.0 / 3.0 * mu * fn * math.sqrt(a2)
+    if mt > mtl:
+        mt = mtl
+    elif mt < -mtl:
+        mt = -mtl
+    hist[row, 7] = mt
+    if ktw > 0.0:
+        energy += 0.5 * mt * mt / ktw
+    mx += mt * nx
+    my += mt * ny
+    mz += mt * nz
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, mx, my, mz, energy, cn
 
 
@@ -859,6 +879,17 @@ def _clear(hist, flag, row):
     for c in range(HIST):
         hist[row, c] = 0.0
     flag[row] = 0
+
+
+@njit(cache=True, inline="always")
+def _contact_radius2(m2, nx, ny, nz, a2_point):
+    """Squared contact radius: ``R* delta`` of a curved contact, or twice the polar
+    second moment of a node patch (a uniform disc of radius a gives a^2)."""
+    tr = m2[0] + m2[1] + m2[2]
+    nmn = (nx * (m2[0] * nx + m2[3] * ny + m2[4] * nz) + ny * (m2[3] * nx + m2[1] * ny + m2[5] * nz)
+           + nz * (m2[4] * nx + m2[5] * ny + m2[2] * nz))
+    a2 = 2.0 * (tr - nmn)
+    return a2 if a2 > a2_point else a2_point
 
 
 @njit(cache=True, inline="always")
@@ -964,7 +995,8 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
             wry = w[i, 1] - w[j, 1]
             wrz = w[i, 2] - w[j, 2]
             fx, fy, fz, mx, my, mz, en, cn = contact_law(
-                delta, nx, ny, nz, vx, vy, vz, wrx, wry, wrz, meff, reff, dcap, mu, P, hist, p, flag)
+                delta, nx, ny, nz, vx, vy, vz, wrx, wry, wrz, meff, reff, dcap, mu, P, hist, p, flag,
+                _contact_radius2(m2, nx, ny, nz, reff * delta))
             dx_, dy_, dz_ = patch_damping(m2, nx, ny, nz, wrx, wry, wrz, cn)
             mx += dx_
             my += dy_
@@ -1018,7 +1050,8 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
         vz = v[a, 2] + w[a, 0] * ry - w[a, 1] * rx
         dcap = P[P_CAP] * ssize[s]
         gx, gy, gz, mx, my, mz, en, cn = contact_law(delta, nx, ny, nz, vx, vy, vz, w[a, 0], w[a, 1], w[a, 2],
-                                                     mass[a], srad[s], dcap, mu, P, whist, row, wflag)
+                                                     mass[a], srad[s], dcap, mu, P, whist, row, wflag,
+                                                     _contact_radius2(m2, nx, ny, nz, srad[s] * delta))
         dx_, dy_, dz_ = patch_damping(m2, nx, ny, nz, w[a, 0], w[a, 1], w[a, 2], cn)
         mx += dx_
         my += dy_
