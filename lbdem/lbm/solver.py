@@ -364,13 +364,13 @@ class Solver:
         phi = max(self.connected_porosity, 1e-300)
         finite = bad == 0 and math.isfinite(k) and math.isfinite(umax)
         return {
-            "u_darcy": u,
-            "gradient": G,
-            "k_lu": k,
-            "u_max": umax,
-            "mach_max": umax * math.sqrt(3.0),
-            "reynolds": abs(u) / phi * self.pore_length / nu,
-            "finite": finite,
+            "u_darcy": float(u),
+            "gradient": float(G),
+            "k_lu": float(k),
+            "u_max": float(umax),
+            "mach_max": float(umax * math.sqrt(3.0)),
+            "reynolds": float(abs(u) / phi * self.pore_length / nu),
+            "finite": bool(finite),
         }
 
     def permeability_lu(self):
