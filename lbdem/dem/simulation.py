@@ -16,8 +16,10 @@ Time step and stiffness
 - Default stiffness (``Material(stiffness=None)`` / ``youngs_modulus=None``): from
   the largest contact force of a settled bed of height ``bed_height`` (default: the
   container's height; 20 grain sizes for an open cylinder),
-  ``F_max = 1.8 rho |g| H d^2`` (:func:`lbdem.dem.bodies.default_normal_load`), such
-  that ``F_max`` compresses a contact by 0.4 % of the largest grain size d.
+  ``F_max = 3.6 rho |g| H d^2`` (:func:`lbdem.dem.bodies.default_normal_load`, from
+  the largest settled contact force measured in a 1,000-sphere pour), such that
+  ``F_max`` compresses a contact by 0.4 % of the largest grain size d (measured:
+  0.33 % in that pour, 0.2-0.3 % in small pours of spheres, cylinders, ellipsoids).
 - Contact duration: linear ``t_c = pi sqrt(m*/k_n)``; Hertz
   ``t_c = 2.87 (m*^2 / (R* E*^2 v_ref))^(1/5)`` at ``v_ref = max(sqrt(2 |g| H), 0.1
   m/s)``, with ``m*`` half the smallest effective mass (translation, or rotation
