@@ -147,15 +147,16 @@ def _cyl_case(args, name, d, n):
 
     D = 10e-3
     cfg = {"container": {"kind": "cylinder", "diameter": D},
-           "material": {"friction": args.cyl_friction, "restitution": 0.5, "law": args.law},
+           "material": {"friction": args.cyl_friction, "restitution": 0.5, "law": args.law,
+                        "wall_friction": args.wall_friction},
            "insertion": RAIN if args.insertion == "rain" else {"mode": "groups", "group_size": 10 * args.scale},
            "threads": args.threads, "output": {"interval": 0.0}}
-    p, wall = run(spheres(d, n), "vacuum", cfg, seed=2, tag=f"{name}_mu{args.cyl_friction}")
+    p, wall = run(spheres(d, n), "vacuum", cfg, seed=2, tag=f"{name}_mu{args.cyl_friction}_w{args.wall_friction}")
     prof, _ = profile(p, min(d / 16, D / 200), d)
     eps = bulk_porosity(prof)
     bo = benyahia_oneill(D / d)
     rmin = radial_first_minimum(prof, d)
-    return {"case": name, "friction": args.cyl_friction, "d": d, "D_over_d": D / d, "mean_porosity": eps, "benyahia_oneill": bo,
+    return {"case": name, "friction": args.cyl_friction, "wall_friction": args.wall_friction, "d": d, "D_over_d": D / d, "mean_porosity": eps, "benyahia_oneill": bo,
             "error": eps - bo, "radial_first_min_d": rmin,
             "ok": abs(eps - bo) <= 0.02 and 0.4 <= rmin <= 0.6, "wall_s": wall, **engine_numbers(p)}
 
@@ -173,35 +174,48 @@ def case_caseC(args):
 
 
 def case_rz(args):
-    """Hindered settling in a fully periodic box against a plug flow."""
-    from lbdem.dem.drag import terminal_velocity
+    """Hindered settling in a fully periodic box against a plug flow.
+
+    Richardson-Zaki: superficial slip ``eps (u_f - v) = U_t eps^n``.  Compared with the
+    box voidage (``ratio``) and grain by grain with the local voidage each grain
+    feels (``ratio_local``, the same CIC estimate the drag uses).
+    """
+    from lbdem.dem.drag import VoidageGrid, terminal_velocity
     from lbdem.references import richardson_zaki_n
 
     d, rho_p, rho_f, mu = 1e-3, 2500.0, 1000.0, 0.1
     ut = terminal_velocity(rho_p, rho_f, mu, d)
     n_rz = richardson_zaki_n(rho_f * ut * d / mu)
     rows = []
-    for phi in args.rz_phi:
-        N = args.n_rz
-        L = (N * math.pi * d**3 / 6 / phi) ** (1 / 3)
-        U = 0.5 * ut * (1 - phi) ** n_rz
-        cfg = {"container": {"kind": "periodic", "size": [L, L, L]},
-               "insertion": {"mode": "rain", "gap": 0.0, "jitter": 0.0},
-               "material": {"friction": 0.3},
-               "stop": {"t_max": args.rz_time, "ke_rel": 0.0, "speed_rel": 0.0},
-               "output": {"interval": args.rz_time / 40},
-               "plug": {"superficial_velocity": U, "fluid_density": rho_f, "viscosity": mu}}
-        p, wall = run(spheres(d, N, rho_p), "plug", cfg, seed=3)
-        t = p.frames["time"]
-        vz = np.nanmean(p.frames["velocity"][:, :, 2], axis=1)
-        late = t >= 0.5 * t[-1]
-        v = float(np.mean(vz[late]))
-        eps = 1 - phi
-        slip_sup = eps * (U / eps - v)  # superficial slip eps (u_f - v)
-        expect = ut * eps**n_rz
-        rows.append({"solid_fraction": phi, "U": U, "v_grain": v, "superficial_slip": slip_sup,
-                     "richardson_zaki": expect, "ratio": slip_sup / expect,
-                     "ok": abs(slip_sup / expect - 1) <= 0.10, "wall_s": wall, "N": N, "L": L})
+    for cell in args.rz_cell:
+        for phi in args.rz_phi:
+            N = args.n_rz
+            L = (N * math.pi * d**3 / 6 / phi) ** (1 / 3)
+            U = 0.5 * ut * (1 - phi) ** n_rz
+            cfg = {"container": {"kind": "periodic", "size": [L, L, L]},
+                   "insertion": {"mode": "rain", "gap": 0.0, "jitter": 0.1},
+                   "material": {"friction": 0.3}, "threads": args.threads,
+                   "stop": {"t_max": args.rz_time, "ke_rel": 0.0, "speed_rel": 0.0},
+                   "output": {"interval": args.rz_time / 40},
+                   "plug": {"superficial_velocity": U, "fluid_density": rho_f, "viscosity": mu,
+                            "voidage_cell": cell}}
+            p, wall = run(spheres(d, N, rho_p), "plug", cfg, seed=3, tag=f"rz_{phi}_{cell}")
+            t = p.frames["time"]
+            late = t >= 0.5 * t[-1]
+            vz = p.frames["velocity"][late, :, 2]
+            v = float(np.mean(vz))
+            eps = 1 - phi
+            slip_sup = eps * (U / eps - v)
+            expect = ut * eps**n_rz
+            grid = VoidageGrid([0, 0, 0], [L, L, L], cell * d, periodic=(True, True, True))
+            vol = np.full(N, math.pi * d**3 / 6)
+            el = np.array([grid(x, vol) for x in p.frames["position"][late]])
+            slip_l = float(np.mean(el * (U / el - vz)))
+            exp_l = float(np.mean(ut * el**n_rz))
+            rows.append({"solid_fraction": phi, "voidage_cell_d": cell, "U": U, "v_grain": v,
+                         "superficial_slip": slip_sup, "richardson_zaki": expect, "ratio": slip_sup / expect,
+                         "ratio_local": slip_l / exp_l, "local_eps_std": float(np.std(el)),
+                         "ok": abs(slip_sup / expect - 1) <= 0.10, "wall_s": wall, "N": N, "L": L})
     return {"case": "rz", "U_t": ut, "n": n_rz, "rows": rows}
 
 
@@ -252,6 +266,7 @@ def main(argv=None):
     ap.add_argument("--scale", type=int, default=1, help="group size multiplier (faster pours)")
     ap.add_argument("--insertion", default="rain", help="insertion mode of the pours (rain or groups)")
     ap.add_argument("--cyl-friction", type=float, default=0.3, help="friction of the cylinder cases")
+    ap.add_argument("--wall-friction", type=float, default=None, help="wall friction of the cylinder cases")
     ap.add_argument("--law", default="hertz", help="contact law (hertz or linear)")
     ap.add_argument("--threads", default="auto", help="numba threads (a number or auto)")
     ap.add_argument("--n-box", type=int, default=800, help="grains of the periodic-box pours")
@@ -261,6 +276,8 @@ def main(argv=None):
     ap.add_argument("--n-rz", type=int, default=200, help="grains of the hindered-settling boxes")
     ap.add_argument("--rz-phi", type=float, nargs="+", default=[0.1, 0.2, 0.3], help="solid fractions")
     ap.add_argument("--rz-time", type=float, default=0.5, help="s of hindered settling")
+    ap.add_argument("--rz-cell", type=float, nargs="+", default=[4.0, 1000.0],
+                    help="local-voidage node spacing in d (1000: the box voidage)")
     ap.add_argument("--library", default=None, help="library.h5 for sand300")
     ap.add_argument("--write", action="store_true", help="append to benchmarks/results/dem.md")
     args = ap.parse_args(argv)

@@ -12,6 +12,7 @@ material:
   restitution: 0.5
   friction: 0.3
   rolling_friction: 0.0
+  wall_friction: null        # friction against the container walls; null = friction
 container:
   kind: cylinder             # box | periodic | cylinder
   diameter: 10.0e-3          # m (cylinder)

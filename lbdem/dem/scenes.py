@@ -73,6 +73,7 @@ DEFAULTS = {
         "restitution": 0.5,
         "friction": 0.3,
         "rolling_friction": 0.0,
+        "wall_friction": None,       # friction against the container; None = friction
     },
     "container": {
         "kind": "cylinder",          # box | periodic | cylinder
@@ -273,7 +274,7 @@ def _material(cfg, density):
     m = cfg["material"]
     return Material(float(density), law=m["law"], youngs_modulus=m["youngs_modulus"], poisson=m["poisson"],
                     stiffness=m["stiffness"], restitution=m["restitution"], friction=m["friction"],
-                    rolling_friction=m["rolling_friction"])
+                    rolling_friction=m["rolling_friction"], wall_friction=m["wall_friction"])
 
 
 # ---------------------------------------------------------------------------
