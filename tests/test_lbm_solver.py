@@ -155,3 +155,17 @@ def test_cli_json(tmp_path, capsys):
     assert "--threshold" in capsys.readouterr().err
     assert main(["permeability", str(p3), "--voxel-size", "2e-6", "--threshold", "100",
                  "--boundary", "periodic", "--quiet", "--max-steps", "200"]) == 0
+
+
+def test_connectivity_follows_d3q19_links():
+    """Voxels sharing an edge are linked (D3Q19), voxels sharing only a corner are not."""
+    n = 6
+    edge = np.zeros((n, n, n), bool)
+    corner = np.zeros((n, n, n), bool)
+    for k in range(n):  # staircase along z: step k -> k + 1 moves one voxel in x
+        edge[k, 2, k] = True  # (dz, dx) = (1, 1): an edge neighbour
+        corner[k, k % 2, k] = True  # (1, +-1, 1): corners only
+    s = Solver(edge, boundary="periodic", axis="z")
+    assert s.n_fluid == n and s.removed_voxels == 0
+    with pytest.raises(InputError, match="percolat"):
+        Solver(corner, boundary="periodic", axis="z")
