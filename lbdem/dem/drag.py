@@ -384,6 +384,9 @@ class PlugFlow:
         |g|, m/s^2 (gravity along -z).
     warn : bool
         Warn when ``U >= u_mf``.
+    voidage_every : int
+        Re-estimate the local voidage every this many calls (steps); grains move a
+        tiny fraction of a voidage cell per step.
 
     Notes
     -----
@@ -392,7 +395,8 @@ class PlugFlow:
     """
 
     def __init__(self, superficial_velocity, fluid_density, viscosity, *, diameters, volumes,
-                 particle_density, voidage=None, closure="di_felice", gravity=9.81, warn=True):
+                 particle_density, voidage=None, closure="di_felice", gravity=9.81, warn=True,
+                 voidage_every=10):
         U = float(superficial_velocity)
         if not np.isfinite(U) or U < 0:
             raise ParameterError(f"plug superficial_velocity must be >= 0 m/s (upward), got {U}")
@@ -419,6 +423,8 @@ class PlugFlow:
         self._checked_n = -1
         self.u_mf = None
         self.last_eps = None
+        self.voidage_every = max(1, int(voidage_every))
+        self._calls = 0
 
     def _arrays(self, sim):
         d = self._d(sim) if callable(self._d) else self._d
@@ -457,7 +463,9 @@ class PlugFlow:
                     ut = self.terminal_velocity(du)
                     self._n_rz[d == du] = richardson_zaki_n(self.rho_f * ut * du / self.mu)
             self._checked_n = n
-        eps = self.voidage(sim.positions, v) if self.voidage is not None else np.ones(n)
-        self.last_eps = eps
+        if self.last_eps is None or len(self.last_eps) != n or self._calls % self.voidage_every == 0:
+            self.last_eps = self.voidage(sim.positions, v) if self.voidage is not None else np.ones(n)
+        self._calls += 1
+        eps = self.last_eps
         return plug_forces(vel, om, eps, d, v, self.U, self.rho_f, self.mu, -self.g,
                            0 if self.closure == "di_felice" else 1, self._n_rz)
