@@ -229,7 +229,7 @@ def read_particle_spec(path):
     return ParticleSource(shapes, np.array(counts, np.int64), density, description=str(path))
 
 
-def read_source(path, *, density=None, count=None, seed=0):
+def read_source(path, *, density=None, count=None):
     """Read a particle source: a grain library (HDF5) or a YAML particle spec.
 
     Parameters
@@ -241,8 +241,6 @@ def read_source(path, *, density=None, count=None, seed=0):
     count : int, optional
         For a library: number of grains to pack, drawn cyclically from the library
         (default: each grain once).
-    seed : int
-        Unused for specs; reserved for random grain selection.
 
     Returns
     -------
