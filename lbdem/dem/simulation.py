@@ -73,7 +73,8 @@ class Simulation:
     dt_fraction : float
         Fraction of the contact duration used as the default time step.
     threads : int, optional
-        numba threads (default: all).
+        numba threads (default: all, or 1 while the load average exceeds the
+        number of cores: parallel steps then wait on each other's time slices).
     bed_height : float, optional
         Expected height of the settled bed, m, for the default stiffness (default:
         the container height, or 20 grain sizes if it is open).
@@ -540,10 +541,16 @@ class Simulation:
 
     def _set_threads(self):
         """Set numba's thread count for this simulation; returns the previous count."""
+        import os
+
         import numba
         old = numba.get_num_threads()
         if self.threads is not None:
             numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))
+        elif hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
+            # oversubscribed machine: the per-step barriers of several threads then cost
+            # far more than they gain (measured 9x slower with 2 threads at load 7 on 2 cores)
+            numba.set_num_threads(1)
         return old
 
     def step(self, n=1):
