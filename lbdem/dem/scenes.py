@@ -226,16 +226,20 @@ def build_container(cfg, source):
         if c["height"] is not None:
             hi[2] = float(c["height"])
         else:
-            # loose bed estimate (solid fraction 0.5) + insertion space
+            # loose bed estimate (solid fraction 0.5) + insertion space: as many layers of
+            # insertion sites (counted with the inserter's own lattice) as the rain or a group needs
+            from .insertion import lattice_sites
+
             ins = cfg["insertion"]
             brad = float(source.bounding_radii().max())
             s = 2 * brad * (1 + ins["gap"]) + 2 * ins["jitter"] * brad
             H = V / (0.5 * area)
+            probe = {**out, "lo": lo, "hi": [hi[0], hi[1], math.inf]}
+            per_layer = len(lattice_sites(probe, brad, 0.0, 1, gap=ins["gap"], jitter=ins["jitter"],
+                                          rng=np.random.default_rng(0)))
             if ins["mode"] == "rain":
-                per_layer = max(1.0, area / (s * s) * (0.7 if kind == "cylinder" else 1.0))
                 extra = (math.ceil(source.n_particles / per_layer) + 2) * s
             else:
-                per_layer = max(1.0, area / (s * s) * (0.7 if kind == "cylinder" else 1.0))
                 extra = (math.ceil(ins["group_size"] / per_layer) + 2) * s + H
             hi[2] = H + ins["drop_height"] * d + extra
     out["lo"] = lo
