@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputError, ParameterError
 from . import kernels, lattice
-from .method import Method
+from .method import Method, kernel_constants
 
 AXES = {"z": 0, "y": 1, "x": 2}
 #: internal axis order (a0 = flow axis, a1, a2) as axes of the [z, y, x] image
@@ -106,8 +106,8 @@ class Solver:
     magic : float
         TRT magic parameter (3/16).
     precision : {"float64", "float32"}
-        Storage type of the distributions (deviations from rest are stored, so
-        float32 keeps k within 0.1 %); the collision is computed in float64.
+        Storage and arithmetic type of the distributions (deviations from rest
+        are stored, so float32 keeps k within 0.1 %); sums for k are float64.
     boundary : {"sealed", "periodic"}
         See the module docstring.
     axis : {"z", "y", "x"}
@@ -252,8 +252,9 @@ class Solver:
         """Load (or compile) the kernels for this dtype before the first step, so that
         compilation counts as setup, not as stepping time."""
         f, idx, N = self.f, self.idx, self.n_fluid
-        kernels.aa_even(f, N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
-        kernels.aa_odd(f, idx, self._run_masks(0, 0), N, 0, 0, 1.0, 1.0, 0.0, 0.0, 0.0)
+        cst = kernel_constants(self.method, (0.0, 0.0, 0.0), f.dtype)
+        kernels.aa_even(f, N, 0, 0, cst)
+        kernels.aa_odd(f, idx, self._run_masks(0, 0), N, 0, 0, cst)
         kernels.moment_sums(f, N, 0, 0, False, 0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ state
@@ -297,17 +298,17 @@ class Solver:
             old = numba.get_num_threads()
             numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         try:
-            omp, omm = self.method.omega_plus, self.method.omega_minus
             f, idx, N = self.f, self.idx, self.n_fluid
             ranges = self._ranges()
             masks = [self._run_masks(n0, n1) for n0, n1, _ in ranges]
+            csts = [kernel_constants(self.method, (F, 0.0, 0.0), f.dtype) for _, _, F in ranges]
             for _ in range(n):
                 if self.steps_done % 2 == 0:
-                    for n0, n1, F in ranges:
-                        kernels.aa_even(f, N, n0, n1, omp, omm, F, 0.0, 0.0)
+                    for (n0, n1, F), cst in zip(ranges, csts):
+                        kernels.aa_even(f, N, n0, n1, cst)
                 else:
-                    for (n0, n1, F), runs in zip(ranges, masks):
-                        kernels.aa_odd(f, idx, runs, N, n0, n1, omp, omm, F, 0.0, 0.0)
+                    for (n0, n1, F), runs, cst in zip(ranges, masks, csts):
+                        kernels.aa_odd(f, idx, runs, N, n0, n1, cst)
                 self.steps_done += 1
         finally:
             if threads is not None:
