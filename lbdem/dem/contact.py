@@ -584,20 +584,21 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
 
 
 @njit(cache=True)
-def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes, m2):
-    """Narrow phase of a body against a wall; returns ``(delta, n, x_c, nevals)``
+def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes, m2):
+    """Narrow phase of body ``ia`` (positions ``xa``, quaternions ``qa``) against a wall;
+    returns ``(delta, n, x_c, nevals)``
     with n pointing from the wall into the container (patch moment in ``m2``)."""
     t = stype[s]
     _zero6(m2, 0)
     if wt == 0:
-        dist = (x[0] - wpx) * wnx + (x[1] - wpy) * wny + (x[2] - wpz) * wnz
+        dist = (xa[ia, 0] - wpx) * wnx + (xa[ia, 1] - wpy) * wny + (xa[ia, 2] - wpz) * wnz
         if dist >= sbound[s]:
-            return 0.0, wnx, wny, wnz, x[0], x[1], x[2], 0
+            return 0.0, wnx, wny, wnz, xa[ia, 0], xa[ia, 1], xa[ia, 2], 0
         if t == 0:
             delta = srad[s] - dist
             a = srad[s] - 0.5 * delta
-            return delta, wnx, wny, wnz, x[0] - a * wnx, x[1] - a * wny, x[2] - a * wnz, 0
-        R = quat_matrix(q[0], q[1], q[2], q[3])
+            return delta, wnx, wny, wnz, xa[ia, 0] - a * wnx, xa[ia, 1] - a * wny, xa[ia, 2] - a * wnz, 0
+        R = quat_matrix(qa[ia, 0], qa[ia, 1], qa[ia, 2], qa[ia, 3])
         bx = R[0] * wnx + R[3] * wny + R[6] * wnz
         by = R[1] * wnx + R[4] * wny + R[7] * wnz
         bz = R[2] * wnx + R[5] * wny + R[8] * wnz
@@ -634,30 +635,30 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
                 sxz += w * qx * qz
                 syz += w * qy * qz
         if sw == 0.0:
-            return 0.0, wnx, wny, wnz, x[0], x[1], x[2], n1 - n0
+            return 0.0, wnx, wny, wnz, xa[ia, 0], xa[ia, 1], xa[ia, 2], n1 - n0
         _central_to_lab(R, sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz, syz, m2, 0)
         pxs /= sw
         pys /= sw
         pzs /= sw
-        cx = x[0] + R[0] * pxs + R[1] * pys + R[2] * pzs
-        cy = x[1] + R[3] * pxs + R[4] * pys + R[5] * pzs
-        cz = x[2] + R[6] * pxs + R[7] * pys + R[8] * pzs
+        cx = xa[ia, 0] + R[0] * pxs + R[1] * pys + R[2] * pzs
+        cy = xa[ia, 1] + R[3] * pxs + R[4] * pys + R[5] * pzs
+        cz = xa[ia, 2] + R[6] * pxs + R[7] * pys + R[8] * pzs
         return dmax, wnx, wny, wnz, cx, cy, cz, n1 - n0
     # inside of a vertical cylinder
-    ex = x[0] - wpx
-    ey = x[1] - wpy
+    ex = xa[ia, 0] - wpx
+    ey = xa[ia, 1] - wpy
     rho = math.sqrt(ex * ex + ey * ey)
     if rho + sbound[s] <= wr:
-        return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], 0
+        return 0.0, 0.0, 0.0, 1.0, xa[ia, 0], xa[ia, 1], xa[ia, 2], 0
     if t == 0:
         if rho == 0.0:
-            return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], 0
+            return 0.0, 0.0, 0.0, 1.0, xa[ia, 0], xa[ia, 1], xa[ia, 2], 0
         ux = ex / rho
         uy = ey / rho
         delta = rho + srad[s] - wr
         a = srad[s] - 0.5 * delta
-        return delta, -ux, -uy, 0.0, x[0] + a * ux, x[1] + a * uy, x[2], 0
-    R = quat_matrix(q[0], q[1], q[2], q[3])
+        return delta, -ux, -uy, 0.0, xa[ia, 0] + a * ux, xa[ia, 1] + a * uy, xa[ia, 2], 0
+    R = quat_matrix(qa[ia, 0], qa[ia, 1], qa[ia, 2], qa[ia, 3])
     dmax = 0.0
     sw = 0.0
     gxs = 0.0
@@ -677,23 +678,23 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
         ax = nodes[k, 0]
         ay = nodes[k, 1]
         az = nodes[k, 2]
-        yx = x[0] + R[0] * ax + R[1] * ay + R[2] * az
-        yy = x[1] + R[3] * ax + R[4] * ay + R[5] * az
+        yx = xa[ia, 0] + R[0] * ax + R[1] * ay + R[2] * az
+        yy = xa[ia, 1] + R[3] * ax + R[4] * ay + R[5] * az
         fx = yx - wpx
         fy = yy - wpy
         rk = math.sqrt(fx * fx + fy * fy)
         d = rk - wr
         if d > 0.0:
-            yz = x[2] + R[6] * ax + R[7] * ay + R[8] * az
+            yz = xa[ia, 2] + R[6] * ax + R[7] * ay + R[8] * az
             if d > dmax:
                 dmax = d
             sw += d
             gxs -= d * fx / rk
             gys -= d * fy / rk
             # positions relative to the body centre (round-off)
-            ux = yx - x[0]
-            uy = yy - x[1]
-            uz = yz - x[2]
+            ux = yx - xa[ia, 0]
+            uy = yy - xa[ia, 1]
+            uz = yz - xa[ia, 2]
             pxs += d * ux
             pys += d * uy
             pzs += d * uz
@@ -704,12 +705,12 @@ def wall_geometry(s, x, q, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sb
             sxz += d * ux * uz
             syz += d * uy * uz
     if sw == 0.0:
-        return 0.0, 0.0, 0.0, 1.0, x[0], x[1], x[2], n1 - n0
+        return 0.0, 0.0, 0.0, 1.0, xa[ia, 0], xa[ia, 1], xa[ia, 2], n1 - n0
     _central_to_lab((1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz,
                     syz, m2, 0)
-    pxs += x[0] * sw
-    pys += x[1] * sw
-    pzs += x[2] * sw
+    pxs += xa[ia, 0] * sw
+    pys += xa[ia, 1] * sw
+    pzs += xa[ia, 2] * sw
     g = math.sqrt(gxs * gxs + gys * gys)
     return dmax, gxs / g, gys / g, 0.0, pxs / sw, pys / sw, pzs / sw, n1 - n0
 
@@ -941,12 +942,13 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
     N = x.shape[0]
     cap = P[P_CAP]
     mu = P[P_MU]
+    scratch = np.empty((N, 16))  # per-body scratch rows (no allocation inside the loop)
     for i in prange(N):
         si = sid[i]
         xi = x[i]
         cnt = 0
-        xj = np.empty(3)
-        m2 = np.empty(12)
+        xj = scratch[i, 0:3]
+        m2 = scratch[i, 3:15]
         for p in range(start[i], start[i + 1]):
             j = pj[p]
             sj = sid[j]
@@ -1016,8 +1018,9 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
 
 
 @njit(cache=True)
-def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P, shapes):
-    """Sum of wall forces and torques on body ``a``; returns (F(3), T(3), nevals)."""
+def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P, shapes, m2):
+    """Sum of wall forces and torques on body ``a``; returns (F(3), T(3), nevals).
+    ``m2`` is a scratch array of 6 floats."""
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
      sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox) = shapes
     wtype, wp, wn, wr, nwall = walls
@@ -1030,11 +1033,27 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
     tz = 0.0
     nev = 0
     mu = P[P_MUW]
-    m2 = np.empty(6)
+    xa0 = x[a, 0]
+    xa1 = x[a, 1]
+    xa2 = x[a, 2]
+    bnd = sbound[s]
     for k in range(nwall):
         row = a * nwall + k
+        # cheap distance pre-check before the narrow phase
+        if wtype[k] == 0:
+            far = (xa0 - wp[k, 0]) * wn[k, 0] + (xa1 - wp[k, 1]) * wn[k, 1] + (xa2 - wp[k, 2]) * wn[k, 2] >= bnd
+        else:
+            ex = xa0 - wp[k, 0]
+            ey = xa1 - wp[k, 1]
+            far = math.sqrt(ex * ex + ey * ey) + bnd <= wr[k]
+        if far:
+            if wflag[row] != 0 or wdelta[row] != 0.0:
+                _clear(whist, wflag, row)
+                wdelta[row] = 0.0
+                wE[row] = 0.0
+            continue
         delta, nx, ny, nz, cx, cy, cz, ne = wall_geometry(
-            s, x[a], q[a], wtype[k], wp[k, 0], wp[k, 1], wp[k, 2], wn[k, 0], wn[k, 1], wn[k, 2], wr[k],
+            s, x, q, a, wtype[k], wp[k, 0], wp[k, 1], wp[k, 2], wn[k, 0], wn[k, 1], wn[k, 2], wr[k],
             stype, srad, sbound, node_off, nodes, m2)
         nev += ne
         if delta <= 0.0:

@@ -170,6 +170,7 @@ def second_half(x, v, Lb, q, w, F, T, mass, inertia, sid, start, tstart, tpair, 
     N = x.shape[0]
     dt = P[P_DT]
     g0, g1, g2 = P[P_GX], P[P_GY], P[P_GZ]
+    scratch = np.empty((N, 6))
     for a in prange(N):
         fx = mass[a] * g0 + Fext[a, 0]
         fy = mass[a] * g1 + Fext[a, 1]
@@ -193,7 +194,7 @@ def second_half(x, v, Lb, q, w, F, T, mass, inertia, sid, start, tstart, tpair, 
             ty += pTj[p, 1]
             tz += pTj[p, 2]
         gx, gy, gz, hx, hy, hz, ne = wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE,
-                                                     walls, P, shapes)
+                                                     walls, P, shapes, scratch[a])
         nev[a] += ne
         F[a, 0] = fx + gx
         F[a, 1] = fy + gy
