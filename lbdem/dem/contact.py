@@ -968,10 +968,27 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
                 xj[0] = xi[0] + ex
                 xj[1] = xi[1] + ey
                 xj[2] = xi[2] + ez
-                delta, nx, ny, nz, cx, cy, cz, ne = pair_geometry(
-                    si, xi, q[i], sj, xj, q[j], stype, srad, sbound, scyl, node_off, nodes,
-                    sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2)
-                cnt += ne
+                if stype[si] == 0 and stype[sj] == 0:
+                    # sphere-sphere fast path (same as pair_geometry)
+                    dd = math.sqrt(d2)
+                    delta = srad[si] + srad[sj] - dd
+                    if delta > 0.0 and dd > 0.0:
+                        nx = -ex / dd
+                        ny = -ey / dd
+                        nz = -ez / dd
+                        aa = srad[sj] - 0.5 * delta
+                        cx = xj[0] + aa * nx
+                        cy = xj[1] + aa * ny
+                        cz = xj[2] + aa * nz
+                        for c in range(6):
+                            m2[c] = 0.0
+                    else:
+                        delta = 0.0
+                else:
+                    delta, nx, ny, nz, cx, cy, cz, ne = pair_geometry(
+                        si, xi, q[i], sj, xj, q[j], stype, srad, sbound, scyl, node_off, nodes,
+                        sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2)
+                    cnt += ne
             if delta <= 0.0:
                 _clear(hist, flag, p)
                 for a in range(3):
