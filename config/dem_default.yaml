@@ -1,6 +1,7 @@
 # Defaults of `lbdem pack` (lbdem.dem.scenes.DEFAULTS; a test keeps the two equal).
 # A --config FILE overrides any key; SI units throughout.
 seed: 0
+density: 2650.0              # kg/m^3 of library grains (library.h5 has no density; quartz sand); a YAML spec's own density wins
 gravity: 9.81                # m/s^2, along -z
 dt: null                     # s; null = the engine's stable default (fraction of the contact duration)
 threads: auto                # numba threads of the DEM: a number, or auto (1 below 20000 grains, else all)

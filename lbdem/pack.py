@@ -826,9 +826,12 @@ def pack(source, scene="vacuum", config=None, *, seed=None, progress=True):
     """Run a packing scene and return the :class:`Packing` (see :mod:`lbdem.dem.scenes`)."""
     from .dem.scenes import run_scene
 
+    from .dem.scenes import merge_config
+
     t0 = time.perf_counter()
     if not isinstance(source, ParticleSource):
-        source = read_source(source)
+        source = read_source(source, density=None if str(source).lower().endswith((".yaml", ".yml"))
+                             else merge_config(config)["density"])
     packing = run_scene(source, scene, config or {}, seed=seed, progress=progress)
     packing.settings.setdefault("wall_time_s", time.perf_counter() - t0)
     return packing

@@ -22,7 +22,8 @@ def add_arguments(parser):
                         help="YAML settings over the defaults (keys as in config/dem_default.yaml, SI units)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (positions, orientations, order)")
     parser.add_argument("--density", type=float, default=None, metavar="KG_M3",
-                        help="grain density in kg/m^3 (overrides the source's)")
+                        help="grain density in kg/m^3 (overrides the spec's; library default: "
+                             "the config's density, 2650)")
     parser.add_argument("--count", type=int, default=None,
                         help="library source: number of grains, drawn cyclically from the library")
     parser.add_argument("--container", choices=["box", "periodic", "cylinder"], default=None,
@@ -100,8 +101,13 @@ def run(args):
 
     from ..pack import pack, read_source, write_packing
 
+    from ..dem.scenes import merge_config
+
     cfg = config_from_args(args)
-    source = read_source(args.source, density=args.density, count=args.count)
+    density = args.density
+    if density is None and not str(args.source).lower().endswith((".yaml", ".yml")):
+        density = merge_config(cfg)["density"]  # a library stores no density
+    source = read_source(args.source, density=density, count=args.count)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         packing = pack(source, args.scene, cfg, seed=args.seed, progress=not args.quiet)

@@ -62,6 +62,7 @@ __all__ = ["DEFAULTS", "SCENES", "Scene", "StopCriterion", "fluid", "merge_confi
 #: Defaults of every setting (mirrored, with comments, in config/dem_default.yaml). SI units.
 DEFAULTS = {
     "seed": 0,
+    "density": 2650.0,               # kg/m^3, grains of a library source (library.h5 stores none)
     "gravity": 9.81,                 # m/s^2, along -z
     "dt": None,                      # s; None = the engine's stable default
     "threads": "auto",               # numba threads of the DEM: int, or auto (1 below 20000 grains, else all)
