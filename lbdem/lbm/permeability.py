@@ -40,6 +40,9 @@ class PermeabilityResult:
     """Result of :func:`permeability` (SI at the interface; ``_lu`` = lattice units).
 
     ``to_dict()`` gives the JSON record written by ``lbdem permeability --json``.
+    ``bytes_per_fluid_voxel`` is the solver's own arrays per stored fluid node;
+    ``peak_rss_mb`` the peak resident memory of the whole process (interpreter,
+    numba and the input image included).
     """
 
     k_m2: float
@@ -71,6 +74,7 @@ class PermeabilityResult:
     u_darcy_m_s: float = 0.0
     pressure_gradient_pa_m: float = 0.0
     shape: tuple = ()
+    peak_rss_mb: float = 0.0
 
     def to_dict(self):
         d = asdict(self)
@@ -220,6 +224,12 @@ def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, t
                         "(creeping flow) regime; lower the body force")
     if not d["k_lu"] > 0:
         warnings.append(f"non-positive permeability {d['k_lu']:.3g}: the flow has not developed")
+    try:  # peak resident memory of the whole process (Linux: kB), for memory budgets
+        import resource
+
+        peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    except Exception:  # pragma: no cover - not on every platform
+        peak_rss_mb = math.nan
     lu = units.LatticeUnits(dx=dx, nu=nu, tau=tau)
     k_m2 = units.permeability_to_si(d["k_lu"], dx)
     n_vox = s.n_fluid
@@ -237,4 +247,5 @@ def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, t
         u_darcy_m_s=float(lu.velocity_to_si(d["u_darcy"])),
         pressure_gradient_pa_m=float(lu.force_density_to_si(d["gradient"])),
         shape=tuple(int(v) for v in np.shape(getattr(pore, "values", pore))),
+        peak_rss_mb=peak_rss_mb,
     )
