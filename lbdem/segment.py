@@ -311,26 +311,38 @@ def _radius_map(shape, centre):
 
 
 # --------------------------------------------------------------------------- levels
-def _fit_levels(raw, solid_guess, core2d, r2d, cupping=True, n=400_000, seed=1):
+def _fit_levels(raw, solid_guess, core2d, r2d, cupping=True, n=400_000, seed=1,
+                sigmas=(0.5, 0.75, 1.0, 1.25, 1.5, 2.0), sure=None):
     """Fit the pore and grain grey levels of the raw stack (2-D maps against the radius).
 
-    Phase-pure voxels are those at least ``d`` voxels from the surface of the current
-    binary image and from the image faces (``d`` = 4, or less where the phase is too
-    thin to hold 2000 such voxels); their raw grey levels are fitted by least squares as polynomials in
-    ``q = (r / r_max)^2`` (``a + b q + c q^2`` when ``cupping``, else a constant), for
-    pore and grain separately.  Raw (unfiltered) values keep the noise symmetric, so
-    the fit is unbiased; the distance keeps the blur of the other phase out.
+    Model: ``I = P(r) + (G(r) - P(r)) * (B * g)`` with B the current binary image and g
+    a Gaussian point-spread function whose sigma is the one (of ``sigmas``) that fits
+    a random subsample of all voxels best.  ``P`` and ``G`` are polynomials in
+    ``q = (r / r_max)^2`` (``a + b q + c q^2`` when ``cupping``, else constants), fitted
+    by least squares on the raw values of the phase-pure voxels only: those at least
+    ``d`` voxels from the surface of B and from the image faces (``d`` = 4, or less
+    where a phase is too thin to hold 2000 such voxels; ``sure`` = (surely-pore,
+    surely-grain) masks, thresholded at 1/4 and 3/4 of the contrast, replace B here
+    so that grain-edge voxels that noise pushed below the threshold do not make their
+    pore neighbours look pure).  There ``B * g`` is close to
+    0 or 1, so the errors of B enter to second order only, while the small blur
+    contamination of narrow pores (which biases a plain median of "pure" voxels by
+    ~2 % of the contrast at 10 voxels per grain diameter) is modelled.  Raw
+    (unfiltered) values keep the noise symmetric.
 
     Returns
     -------
-    P2, G2 : (ny, nx) float64 maps; dist : (d_pore, d_grain) voxels used
+    P2, G2 : (ny, nx) float64 maps; info : (d_pore, d_grain, sigma)
     """
+    from scipy import ndimage as ndi
+
     rmax = float(r2d[core2d].max()) if core2d.any() else 1.0
     rn2 = np.minimum((r2d / max(rmax, 1e-9)) ** 2, 1.0)
     rng = np.random.default_rng(seed)
-    maps, used = [], []
     core3 = np.broadcast_to(core2d[None], raw.shape)
-    for phase in (~solid_guess, solid_guess):
+    sel, used = [], []
+    phases = (~solid_guess, solid_guess) if sure is None else sure
+    for phase in phases:
         dist = _edt(phase)
         for d in (4.0, 3.0, 2.5, 2.0, 1.5, 1.0):
             pure = (dist >= d) & core3
@@ -354,14 +366,39 @@ def _fit_levels(raw, solid_guess, core2d, r2d, cupping=True, n=400_000, seed=1):
         if zz.size > n:
             k = rng.integers(0, zz.size, n)
             zz, yy, xx = zz[k], yy[k], xx[k]
-        y = raw[zz, yy, xx].astype(np.float64)
-        q = rn2[yy, xx]
-        deg = 2 if cupping and np.ptp(q) > 0.05 else 0
-        A = np.column_stack([q ** j for j in range(deg + 1)])
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-        maps.append(np.stack([rn2 ** j for j in range(deg + 1)], axis=-1) @ coef)
+        sel.append((zz, yy, xx))
         used.append(d)
-    return maps[0], maps[1], tuple(used)
+    # blur of the binary image: sigma by the best fit on random voxels
+    cy, cx = np.nonzero(core2d)
+    pick = rng.integers(0, cy.size, min(n, 200_000))
+    rz, ry, rx = rng.integers(0, raw.shape[0], pick.size), cy[pick], cx[pick]
+    yr = raw[rz, ry, rx].astype(np.float64)
+    qr = rn2[ry, rx]
+    deg = 2 if cupping and np.ptp(rn2[core2d]) > 0.05 else 0
+    Bf = solid_guess.astype(np.float32)
+    best = None
+    for s in sigmas:
+        gb = ndi.gaussian_filter(Bf, s, truncate=3.0)
+        A = np.column_stack([qr ** j for j in range(deg + 1)] + [gb[rz, ry, rx] * qr ** j for j in range(deg + 1)])
+        coef, *_ = np.linalg.lstsq(A, yr, rcond=None)
+        rms = float(np.sqrt(np.mean((A @ coef - yr) ** 2)))
+        if best is None or rms < best[0]:
+            best = (rms, s, gb)
+    _, sig, gb = best
+    del Bf
+    zz = np.concatenate([sel[0][0], sel[1][0]])
+    yy = np.concatenate([sel[0][1], sel[1][1]])
+    xx = np.concatenate([sel[0][2], sel[1][2]])
+    y = raw[zz, yy, xx].astype(np.float64)
+    q = rn2[yy, xx]
+    g = gb[zz, yy, xx].astype(np.float64)
+    del gb
+    A = np.column_stack([q ** j for j in range(deg + 1)] + [g * q ** j for j in range(deg + 1)])
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    Q = np.stack([rn2 ** j for j in range(deg + 1)], axis=-1)
+    P2 = Q @ coef[:deg + 1]
+    G2 = P2 + Q @ coef[deg + 1:]
+    return P2, G2, (used[0], used[1], float(sig))
 
 
 # --------------------------------------------------------------------------- grains
@@ -706,8 +743,10 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
     zs, ys, xs = rng.integers(0, nz, pick.size), cy[pick], cx[pick]
     fsub = f[zs, ys, xs].astype(np.float64)
     solid_fraction = float("nan")
+    span = float(np.median(highc) - np.median(lowc))
+    sure = ((f < t_otsu - 0.25 * span) & sample3, (f > t_otsu + 0.25 * span) & sample3)
     for it in range(2 if threshold == "volume" else 1):
-        P2, G2, pure_dist = _fit_levels(raw, solid, core2d, r2d, cupping=cupping)
+        P2, G2, pure_dist = _fit_levels(raw, solid, core2d, r2d, cupping=cupping, sure=sure)
         if np.any(G2[core2d] - P2[core2d] <= 0):
             raise InputError("contrast too low to threshold: grain and pore grey levels cross; "
                              "check the stack")
@@ -733,6 +772,9 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
             thr = float(np.median((t_otsu - P2[core2d]) / (G2[core2d] - P2[core2d])))
         T2 = (P2 + thr * (G2 - P2)).astype(np.float32)
         solid = (f > T2[None]) & sample3
+        sure = ((f < (P2 + 0.25 * (G2 - P2)).astype(np.float32)[None]) & sample3,
+                (f > (P2 + 0.75 * (G2 - P2)).astype(np.float32)[None]) & sample3)
+    del sure
     opts["pure_distance_used"] = pure_dist
     del f
     tick("threshold", 3)
