@@ -18,6 +18,9 @@ Layout ("fluid-only AA pattern")
   After an odd step the array is in natural order (slot ``(q, n)`` holds the
   pre-collision ``g_q(x)``); after an even step slot ``(opp q, n)`` holds the
   post-collision value of ``q``.
+* Constants (literals, weights, relaxation rates, force) come in an array of
+  the storage dtype (:func:`lbdem.lbm.method.kernel_constants`), so float32
+  storage computes in float32 (twice the SIMD width).
 * Indices into ``f`` are cast to unsigned (no negative-index wraparound code),
   which makes the copy loops ~30 % faster.
 * Nodes are processed in vectors of ``V`` nodes: the distributions are copied

@@ -18,6 +18,15 @@ of :mod:`lbdem.lbm.kernels` and advances it.  Geometry and driving:
   with the pressure gradient ``G = F + (p_in - p_out) / L``, ``p_in`` and ``p_out``
   being the cross-section mean pressures (``p = rho / 3``) extrapolated from the
   two buffer layers next to each face to the inlet and outlet faces.
+  Entrance and exit losses where the flow enters the sample's pores belong to
+  the sample (as in a lab measurement): a duct of 10x10 voxels inside a 12x12
+  image (1-voxel solid frame) measures 4.7 % (L = 32) or 9 % (L = 16) below the
+  fully developed periodic value; a duct whose walls are the sealed walls
+  themselves agrees with periodic to 1e-7.
+* Automatic body force: from the hydraulic diameter ``4 V / S`` of the connected
+  pore space (capped at the sample's smallest side), a Poiseuille-like estimate
+  aims at pore Re = 0.01 and Mach = 0.01; the result's Mach and pore Reynolds
+  number ``(U / porosity) * d_h / nu`` are checked afterwards (warnings above 0.1).
 * Fluid voxels not connected to a cluster that percolates along the flow axis
   (D3Q19 links, i.e. face and edge neighbours; periodic) are removed before the
   solve; none percolating raises :class:`~lbdem.errors.InputError`.
