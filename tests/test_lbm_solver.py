@@ -169,3 +169,17 @@ def test_connectivity_follows_d3q19_links():
     assert s.n_fluid == n and s.removed_voxels == 0
     with pytest.raises(InputError, match="percolat"):
         Solver(corner, boundary="periodic", axis="z")
+
+
+def test_fields_after_odd_step_count():
+    """After an odd number of AA steps the post-collision layout gives the same fields."""
+    pore = np.ones((6, 8, 8), bool)
+    pore[:, [0, 7], :] = False
+    pore[2:4, 3:5, 3:5] = False
+    s = Solver(pore, boundary="sealed", body_force_lu=1e-6)
+    s.step(6000)
+    u0, k0 = s.velocity(), s.permeability_lu()
+    s.step(1)
+    assert s.swapped
+    np.testing.assert_allclose(s.velocity(), u0, rtol=0, atol=1e-12 * np.abs(u0).max())
+    assert s.permeability_lu() == pytest.approx(k0, rel=1e-12)
