@@ -33,6 +33,9 @@ Method
    solid fraction is the mean normalised grey level of the raw stack; the threshold
    of the filtered image is the quantile that reproduces it (a plain Otsu threshold
    shrinks convex grains: about 0.04 porosity at 16 voxels per diameter).
+   Next to a container wall, each of the first ``wall_shells`` 1-voxel shells gets
+   its own threshold by the same rule (blur shrinks the caps of grains touching the
+   wall more than grains in the bulk: +0.01 porosity at 12 voxels per d without it).
 5. Clean: solid specks smaller than ``min_size`` voxels become pore; pore cavities
    smaller than ``hole_size`` voxels that touch neither the image border nor the
    sample boundary become solid.
@@ -581,6 +584,7 @@ def quaternion_to_rotation(q):
 def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, container="auto",
             cupping=True, threshold="volume", min_size=None, hole_size=None, split="hmax",
             h=0.2, dt_sigma=1.0, compactness=0.0, flood_smoothed=True, wall_margin=None, halo=1.0,
+            wall_shells=6,
             areas=True, progress=None):
     """Segment a grey-level CT stack into grains, pore, container wall and outside.
 
@@ -625,6 +629,11 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
     wall_margin : float, optional
         Thickness (voxels) of the layer next to the container wall that is left out
         when measuring the phase levels and the solid fraction.  Default 3.
+    wall_shells : int
+        Number of 1-voxel shells next to the container wall that get their own
+        volume-preserving threshold (from their own mean grey level; 0 = the bulk
+        threshold everywhere).  The blur shrinks grain caps touching the wall more
+        than grains in the bulk.
     halo : float
         Fraction of the wall's blur halo (measured outside the wall) subtracted inside
         it (1 = all, 0 = none).
@@ -649,7 +658,7 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
     opts = dict(filter=filter, filter_size=filter_size, container=container, cupping=bool(cupping),
                 threshold=threshold, min_size=min_size, hole_size=hole_size, split=split, h=h,
                 dt_sigma=dt_sigma, compactness=compactness, flood_smoothed=flood_smoothed,
-                wall_margin=wall_margin, halo=halo)
+                wall_margin=wall_margin, halo=halo, wall_shells=wall_shells)
     if filter not in FILTERS:
         raise ParameterError(f"filter={filter!r} is unknown; use one of {', '.join(FILTERS)}")
     if split not in SPLITS:
@@ -770,7 +779,22 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
             thr = float(np.quantile(u, 1.0 - solid_fraction))
         else:
             thr = float(np.median((t_otsu - P2[core2d]) / (G2[core2d] - P2[core2d])))
-        T2 = (P2 + thr * (G2 - P2)).astype(np.float32)
+        thr2 = np.full(P2.shape, thr)
+        if threshold == "volume" and cont is not None and wall_shells:
+            # next to the wall the blur shrinks the grain caps more than in the bulk:
+            # the same volume-preserving rule, shell by shell (1 voxel thick)
+            dist_in2 = cont["r_inner"] - r2d
+            for b0 in range(int(wall_shells)):  # a few shells
+                ring = sample2d & (dist_in2 >= b0) & (dist_in2 < b0 + 1)
+                if ring.sum() < 10:
+                    continue
+                rawr = raw[:, ring].astype(np.float64) - corr2d[ring][None]
+                ur = (rawr - P2[ring][None]) / (G2[ring] - P2[ring])[None]
+                sf_r = float(np.clip(ur.mean(), 0.0, 1.0))
+                fr = (f[:, ring] - P2[ring][None]) / (G2[ring] - P2[ring])[None]
+                thr2[ring] = float(np.quantile(fr, 1.0 - sf_r)) if 0 < sf_r < 1 else thr
+            del rawr, ur, fr
+        T2 = (P2 + thr2 * (G2 - P2)).astype(np.float32)
         solid = (f > T2[None]) & sample3
         sure = ((f < (P2 + 0.25 * (G2 - P2)).astype(np.float32)[None]) & sample3,
                 (f > (P2 + 0.75 * (G2 - P2)).astype(np.float32)[None]) & sample3)
