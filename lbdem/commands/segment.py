@@ -4,7 +4,8 @@ from __future__ import annotations
 
 HELP = "segment a grey-level CT stack into grains, pore, container wall and outside -> seg.h5"
 DESCRIPTION = (
-    "Denoise (edge-keeping filter), mask a cylindrical container wall and the outside of "
+    "Denoise (light Gaussian by default; median, TV, bilateral, non-local means as options), "
+    "mask a cylindrical container wall and the outside of "
     "the sample (found automatically), remove radial cupping, threshold at the level that "
     "keeps the solid fraction carried by the grey levels, clean specks and closed holes, "
     "and split touching grains (distance transform, h-maxima markers, watershed). Writes "
