@@ -120,18 +120,29 @@ def _sum(coeffs, prefix):
 
 #: names of the typed constants the generated code uses, in the order of
 #: :func:`kernel_constants` (the kernels read them from an array of the storage
-#: dtype, so that float32 storage also computes in float32)
-CONSTANT_NAMES = ("c1", "c05", "c15", "c3", "c45", "c9", "w0", "w1", "w2",
-                  "omp", "omm", "ap", "am", "F0", "F1", "F2")
+#: dtype, so that float32 storage also computes in float32).  Products of
+#: relaxation rates and weights are folded here so that the per-node code does
+#: fewer multiplications: ``opwK = omega+ w_K``, ``apwK = (1 - omega+/2) w_K``,
+#: ``apw9K = 9 apwK``, ``omw3K = 3 omega- w_K``, ``amw3K = 3 (1 - omega-/2) w_K``
+#: (K = 0 rest, 1 faces, 2 edges), ``oph = omega+/2``, ``omh = omega-/2``.
+CONSTANT_NAMES = ("c1", "c05", "c15", "c3", "c45", "omp",
+                  "opw0", "apw0", "opw1", "apw1", "apw91", "omw31", "amw31",
+                  "opw2", "apw2", "apw92", "omw32", "amw32", "oph", "omh",
+                  "F0", "F1", "F2")
 
 
 def kernel_constants(method, force, dtype):
-    """The constants array of the collision kernels: literals, weights, relaxation
-    rates and the body force ``(F0, F1, F2)`` (internal axes), in ``dtype``."""
+    """The constants array of the collision kernels (:data:`CONSTANT_NAMES`):
+    literals, folded weight/rate products and the body force ``(F0, F1, F2)``
+    (internal axes), in ``dtype``."""
     omp, omm = method.omega_plus, method.omega_minus
+    ap, am = 1.0 - 0.5 * omp, 1.0 - 0.5 * omm
     W = lattice.W
-    vals = (1.0, 0.5, 1.5, 3.0, 4.5, 9.0, W[0], W[1], W[7], omp, omm,
-            1.0 - 0.5 * omp, 1.0 - 0.5 * omm) + tuple(float(v) for v in force)
+    vals = [1.0, 0.5, 1.5, 3.0, 4.5, omp, omp * W[0], ap * W[0]]
+    for w in (W[1], W[7]):
+        vals += [omp * w, ap * w, 9.0 * ap * w, 3.0 * omm * w, 3.0 * am * w]
+    vals += [0.5 * omp, 0.5 * omm] + [float(v) for v in force]
+    assert len(vals) == len(CONSTANT_NAMES)
     return np.array(vals, dtype=dtype)
 
 
@@ -157,7 +168,7 @@ def collision_source(indent=8):
     """
     C, W = lattice.C, lattice.W
     pad = " " * indent
-    wname = {float(W[0]): "w0", float(W[1]): "w1", float(W[7]): "w2"}
+    klass = {float(W[1]): "1", float(W[7]): "2"}
     L = []
     L.append(f"drho = {' + '.join(f'g{i}' for i in range(lattice.Q))}")
     for a in range(3):
@@ -168,17 +179,22 @@ def collision_source(indent=8):
         L.append(f"u{a} = (j{a} + c05 * F{a}) * irho")
     L.append("usq = u0 * u0 + u1 * u1 + u2 * u2")
     L.append("uF = u0 * F0 + u1 * F1 + u2 * F2")
-    L.append("base = drho - c15 * rho * usq")  # w_i-free part of g_eq^+ (without c.u terms)
+    # w_i-free part of g_eq^+ without the (c.u)^2 term, and of the Guo source S^+
+    L.append("base = drho - c15 * rho * usq")
     L.append("sbase = -(c3 * uF)")
-    L.append("h0 = g0 - omp * (g0 - w0 * base) + ap * w0 * sbase")
+    L.append("h0 = g0 - omp * g0 + opw0 * base + apw0 * sbase")
+    L.append("sb1 = apw1 * sbase")
+    L.append("sb2 = apw2 * sbase")
     for i, ib in lattice.PAIRS:
-        w = wname[float(W[i])]
+        K = klass[float(W[i])]
         c = C[i]
         L.append(f"cu = {_dot(c, ['u0', 'u1', 'u2'])}")
         L.append(f"cF = {_dot(c, ['F0', 'F1', 'F2'])}")
-        L.append(f"dp = -omp * (c05 * (g{i} + g{ib}) - {w} * (base + c45 * rho * cu * cu))"
-                 f" + ap * {w} * (c9 * cu * cF + sbase)")
-        L.append(f"dm = -omm * (c05 * (g{i} - g{ib}) - {w} * c3 * rho * cu) + am * {w} * c3 * cF")
+        L.append("t = rho * cu")
+        # dp = -omega+ (f+ - feq+) + (1 - omega+/2) S+ ; dm likewise for the odd part
+        L.append(f"dp = opw{K} * (base + c45 * cu * t) - oph * (g{i} + g{ib})"
+                 f" + apw9{K} * cu * cF + sb{K}")
+        L.append(f"dm = omw3{K} * t - omh * (g{i} - g{ib}) + amw3{K} * cF")
         L.append(f"h{i} = g{i} + dp + dm")
         L.append(f"h{ib} = g{ib} + dp - dm")
     return [pad + s for s in L]
