@@ -42,7 +42,11 @@ class PermeabilityResult:
     ``to_dict()`` gives the JSON record written by ``lbdem permeability --json``.
     ``bytes_per_fluid_voxel`` is the solver's own arrays per stored fluid node;
     ``peak_rss_mb`` the peak resident memory of the whole process (interpreter,
-    numba and the input image included).
+    numba and the input image included).  ``error_estimate``: relative distance
+    of k from its steady value, extrapolated geometrically from the changes over
+    the last two windows (``|d1| r / (1 - r) / k``, ``r = d1 / d2``); None when the
+    changes do not decay monotonically.  With slow modes (decay time longer than
+    the window) it exceeds ``residual``.
     """
 
     k_m2: float
@@ -75,6 +79,7 @@ class PermeabilityResult:
     pressure_gradient_pa_m: float = 0.0
     shape: tuple = ()
     peak_rss_mb: float = 0.0
+    error_estimate: float | None = None
 
     def to_dict(self):
         d = asdict(self)
@@ -93,12 +98,17 @@ class PermeabilityResult:
             f"{self.removed_voxels} isolated pore voxels removed)",
             f"{self.collision.upper()} tau {self.tau:g}, body force {self.body_force_lu:.3g} lu, "
             f"Mach max {self.mach_max:.3g}, Re {self.reynolds:.3g}",
-            f"{self.steps} steps, converged {self.converged} (residual {self.residual}), "
+            f"{self.steps} steps, converged {self.converged} (residual {_g(self.residual)}, "
+            f"estimated error {_g(self.error_estimate)}), "
             f"setup {self.setup_s:.2f} s, run {self.wall_time_s:.2f} s, {self.mlups:.1f} MLUPS, "
             f"{self.bytes_per_fluid_voxel:.0f} B per fluid voxel",
         ]
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
+
+
+def _g(v):
+    return "n/a" if v is None else f"{v:.3g}"
 
 
 def _voxel_size(pore, voxel_size):
@@ -212,6 +222,14 @@ def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, t
     wall = time.perf_counter() - t1
     prog.close(f"{s.steps_done} steps, k = {d['k_lu']:.6g} voxel^2, converged {converged}")
 
+    err_est = None
+    t_end = s.steps_done
+    if t_end in hist and (t_end - window) in hist and (t_end - 2 * window) in hist:
+        d1 = hist[t_end][0] - hist[t_end - window][0]
+        d2 = hist[t_end - window][0] - hist[t_end - 2 * window][0]
+        if d2 != 0 and 0 <= d1 / d2 < 1 and d["k_lu"] != 0:
+            r = d1 / d2
+            err_est = float(abs(d1) * r / (1 - r) / abs(d["k_lu"]))
     warnings = []
     if not converged:
         warnings.append(f"not converged: relative change of k over {window} steps is {resid:.3g} "
@@ -247,5 +265,5 @@ def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, t
         u_darcy_m_s=float(lu.velocity_to_si(d["u_darcy"])),
         pressure_gradient_pa_m=float(lu.force_density_to_si(d["gradient"])),
         shape=tuple(int(v) for v in np.shape(getattr(pore, "values", pore))),
-        peak_rss_mb=peak_rss_mb,
+        peak_rss_mb=peak_rss_mb, error_estimate=err_est,
     )
