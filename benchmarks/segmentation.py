@@ -61,6 +61,27 @@ def row(label, sc):
             f"{sc['adapted_rand_error']:.3f} | {'yes' if passes(sc) else '**no**'} | {sc['time_s']:.1f} |")
 
 
+NOTES = """
+## Reading the tables
+
+- At the default scan every case meets every target.  Porosity comes from the grey
+  levels (volume-preserving threshold): plain Otsu would be +0.02..0.04 too porous here.
+- Noise: CNR 3 still passes; at CNR 2 the light default filter is too weak (spurious
+  pore inside grains, over-split grains, porosity +0.04..0.14).  Use a stronger filter
+  (`--filter median` or `--filter-size 3`) for such scans, and check the result.
+- Blur: up to sigma 1.5 voxels on 16 voxels per d the bulk numbers hold; at sigma >= 1.5
+  on the sand (20 voxels per d) and 2.0 on the spheres the grain boundaries move by about a
+  voxel (IoU < 0.8 for many grains, although counts and porosity stay right).  A sharp
+  scan (sigma 0.5) over-splits a few spheres (+3 % count) with the default marker
+  dynamics h = 0.2 voxel; `--h 0.5` fixes that.
+- Filters: with the volume-preserving threshold the light Gaussian (sigma 2/3 voxel)
+  matches far more grains than the 3^3 median at 10 voxels per d (96 % against 78 %); the
+  median moves the 0.5-level of small convex grains.
+- Memory: the peak is reached in the h-maxima / watershed stage; scikit-image's
+  `h_maxima` alone needed ~80 B/voxel, hence the union-find replacement
+  (`lbdem.segment.h_maxima_markers`, ~20 B/voxel, same markers).
+"""
+
 HEAD = ("| case | shape (z y x) | porosity (true) | porosity error | true grains | count error | "
         "matched (IoU >= 0.8) | median volume error | ARE | all targets | segment time (s) |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|")
@@ -152,6 +173,7 @@ def main(argv=None):
               f"{res[0]['n']} |", "",
               "Stage wall times of the first run (s): " + ", ".join(f"{k} {v:.1f}" for k, v in res[0]["timings"].items()),
               "", "Wall times of all runs (s): " + ", ".join(f"{r['wall']:.1f}" for r in res)]
+    lines += NOTES.splitlines()
     print("\n".join(lines[-8:]))
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     from lbdem.io import atomic_path
