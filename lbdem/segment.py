@@ -70,7 +70,7 @@ Method
                             exclusive)
 ``/grains/touches_border``  (N,) bool: has a voxel on a face of the image
 ``/grains/touches_wall``    (N,) bool: has a voxel next to the wall or outside
-``/grains/inside_fraction`` (N,) always 1 here (for tables compared with truth)
+``/grains/voxel_count``     (N,) int, voxels of each grain
 ==========================  =========================================================
 
 Example
@@ -127,19 +127,23 @@ def _edt(mask, sampling=None):
 
 
 def denoise(image, method="median", size=3):
-    """Edge-keeping denoising of a 3-D image.
+    """Denoising of a 3-D image (a light Gaussian or an edge-keeping filter).
 
     Parameters
     ----------
     image : (nz, ny, nx) array
-    method : {"median", "bilateral", "nlmeans", "tv", "gaussian", "none"}
-        ``median``: ``size``^3 median (default, about 7 s for 256^3 on one core);
+    method : {"gaussian", "median", "bilateral", "nlmeans", "tv", "none"}
+        ``gaussian``: sigma = ``size`` / 3 voxels (the default of :func:`segment`,
+        size 2, under 1 s for 256^3); ``median``: ``size``^3 median (about 7 s for
+        256^3 on one core);
         ``bilateral``: scikit-image bilateral filter slice by slice (slow);
         ``nlmeans``: scikit-image non-local means, 3-D, fast mode (slow);
-        ``tv``: total-variation (Chambolle); ``gaussian``: sigma = size / 3 (not
-        edge-keeping, for comparison); ``none``.
-    size : int
-        Filter window in voxels (median, bilateral window, nlmeans patch).
+        ``tv``: total-variation (Chambolle); ``none``.  The Gaussian is not
+        edge-keeping but is the most accurate before the volume-preserving threshold
+        (benchmarks/results/segmentation.md).
+    size : float
+        Filter window in voxels (gaussian sigma x 3, median window, bilateral window,
+        nlmeans patch).
 
     Returns
     -------
