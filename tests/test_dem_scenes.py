@@ -243,3 +243,22 @@ def test_cli_pack_voxelise_and_fluid_hook(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "coupling" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "f.h5").exists()
+
+
+def test_plug_scene_allocates_no_lattice():
+    """vacuum and plug never touch the LBM: lbdem.lbm / lbdem.coupling are never imported."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, warnings, numpy as np\n"
+        "warnings.simplefilter('ignore')\n"
+        "from lbdem.pack import ParticleSource, pack\n"
+        "src = ParticleSource([{'kind': 'sphere', 'radius': 5e-4}], np.array([20]), 2500.0)\n"
+        "for scene in ('vacuum', 'plug'):\n"
+        "    pack(src, scene, {'container': {'kind': 'box', 'size': [5e-3, 5e-3], 'periodic_lateral': True},\n"
+        "                      'insertion': {'mode': 'rain'}, 'stop': {'t_max': 0.002}}, progress=False)\n"
+        "print(any(m.startswith(('lbdem.lbm', 'lbdem.coupling')) for m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-1] == "False"
