@@ -67,8 +67,12 @@ NOTES = """
 - At the default scan every case meets every target.  Porosity comes from the grey
   levels (volume-preserving threshold): plain Otsu would be +0.02..0.04 too porous here.
 - Noise: CNR 3 still passes; at CNR 2 the light default filter is too weak (spurious
-  pore inside grains, over-split grains, porosity +0.04..0.14).  Use a stronger filter
-  (`--filter median` or `--filter-size 3`) for such scans, and check the result.
+  pore inside grains, over-split grains, porosity +0.04..0.14).  A Gaussian of sigma 1
+  voxel (`--filter-size 3`) nearly restores the targets there (measured separately at
+  CNR 2: sphere-bed-A porosity +0.010, count 0.0 %, matched 100 %; sand-250 120^3
+  porosity +0.010, count -0.4 %, matched 92.8 %), while the 3^3 median does not
+  (matched 43 % / 78 %).  Choosing the filter width from the measured CNR is not
+  automatic yet.
 - Blur: up to sigma 1.5 voxels on 16 voxels per d the bulk numbers hold; at sigma >= 1.5
   on the sand (20 voxels per d) and 2.0 on the spheres the grain boundaries move by about a
   voxel (IoU < 0.8 for many grains, although counts and porosity stay right).  A sharp
