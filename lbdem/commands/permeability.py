@@ -60,6 +60,9 @@ def add_arguments(parser):
     parser.add_argument("--json", default=None, metavar="OUT",
                         help="write the result as JSON to this file (SI units; k_lu in voxel^2)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--whole-box", action="store_true",
+                        help="average the Darcy velocity over the whole image box, not over the "
+                             "sample mask (labels >= 0 or a 'sample' dataset) found in the file")
     add_stack_options(parser)
 
 
@@ -97,6 +100,35 @@ def pore_from_image(img, pore_value=None, threshold=None, source="IMAGE"):
                      "--threshold T to say which voxels are pore")
 
 
+def sample_mask(args, img):
+    """Sample (inside-container) mask for the Darcy average, or None for the whole box.
+
+    A label image gives ``labels >= 0``; a pore image from a file that also holds a
+    ``sample`` (bed.nc) or ``labels`` (seg.h5, truth.nc) dataset of the same shape
+    gives that.  ``--whole-box`` turns this off.
+    """
+    import numpy as np
+
+    from ..io import list_datasets, read_stack
+
+    if args.whole_box:
+        return None
+    a = img.values
+    if np.issubdtype(a.dtype, np.integer) and args.pore_value is None and args.threshold is None:
+        return a >= 0
+    try:
+        names = list_datasets(args.image)
+    except Exception:
+        return None
+    base = {str(n).split("/")[-1]: n for n in names}
+    for cand in ("sample", "labels"):
+        if cand in base:
+            m = read_stack(args.image, dataset=base[cand], voxel_size=img.attrs.get("voxel_size")).values
+            if m.shape == a.shape:
+                return (m >= 0) if cand == "labels" else m.astype(bool)
+    return None
+
+
 def run(args):
     import json
     import time
@@ -112,12 +144,13 @@ def run(args):
     vs = img.attrs.get("voxel_size")
     pore = pore_from_image(img.values, args.pore_value, args.threshold, source=args.image)
     pore = np.ascontiguousarray(pore)
+    sample = sample_mask(args, img)
     read_s = time.perf_counter() - t0
     res = permeability(pore, vs, axis=args.axis, collision=args.collision, tau=args.tau,
                        tol=args.tol, max_steps=args.max_steps, boundary=args.boundary,
                        precision=args.precision, body_force_lu=args.body_force,
                        nu=args.viscosity, progress=not args.quiet, threads=args.threads,
-                       buffer_layers=args.buffer_layers)
+                       buffer_layers=args.buffer_layers, sample=sample)
     res.setup_s += read_s
     print(res.summary())
     if args.json:

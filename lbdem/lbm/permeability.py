@@ -129,7 +129,7 @@ def _voxel_size(pore, voxel_size):
 def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, tol=1e-6,
                  max_steps=200000, boundary="sealed", precision="float64", body_force_lu=None,
                  nu=1e-6, progress=True, threads=None, magic=3.0 / 16.0, buffer_layers=None,
-                 check_every=CHECK_EVERY, window=WINDOW):
+                 check_every=CHECK_EVERY, window=WINDOW, sample=None):
     """Permeability of a pore image by D3Q19 LBM.
 
     Parameters
@@ -157,7 +157,9 @@ def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, t
     progress : bool
         Report progress on stderr.
     threads : int, optional
-    magic, buffer_layers : see :class:`~lbdem.lbm.solver.Solver`.
+    magic, buffer_layers, sample : see :class:`~lbdem.lbm.solver.Solver` (``sample``:
+        bool mask of the sample inside its container; Darcy velocity and porosity are
+        then over the sample volume).
     check_every, window : int
         Steps between evaluations of k, and the convergence window.
 
@@ -189,7 +191,7 @@ def permeability(pore, voxel_size=None, *, axis="z", collision="trt", tau=1.0, t
         raise ParameterError(f"nu={nu} m^2/s must be > 0")
     s = Solver(pore, collision=collision, tau=tau, magic=magic, precision=precision,
                boundary=boundary, axis=axis, body_force_lu=body_force_lu, threads=threads,
-               buffer_layers=buffer_layers)
+               buffer_layers=buffer_layers, sample=sample)
     setup_s = time.perf_counter() - t0
 
     prog = Progress("LBM", total=max_steps, enabled=progress)

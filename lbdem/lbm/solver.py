@@ -129,6 +129,13 @@ class Solver:
         ``SERIAL_BELOW`` = 65536 fluid nodes).
     buffer_layers : int, optional
         Fluid layers before and after the sample (sealed only); default 4.
+    sample : bool array [z, y, x], optional
+        True inside the sample (e.g. inside a cylindrical container; ``labels >= 0``).
+        The Darcy velocity and the porosities are then means over the sample volume,
+        not over the image box, so a cylindrical core in a square image gets the
+        permeability of the core.  Pore outside the sample is treated as solid.  The
+        normalisation assumes a sample of constant cross-section along the flow axis
+        (a core along its axis).
 
     Attributes
     ----------
@@ -156,7 +163,7 @@ class Solver:
 
     def __init__(self, pore, *, collision="trt", tau=1.0, magic=3.0 / 16.0,
                  precision="float64", boundary="sealed", axis="z", body_force_lu=None,
-                 threads=None, buffer_layers=None):
+                 threads=None, buffer_layers=None, sample=None):
         self.method = Method(collision, float(tau), float(magic))
         if boundary not in BOUNDARIES:
             raise ParameterError(f"boundary={boundary!r} is unknown; use one of {BOUNDARIES}")
@@ -174,6 +181,18 @@ class Solver:
         samp = np.ascontiguousarray(pore.transpose(self.perm))
         L0, L1, L2 = samp.shape
         self.sample_shape = samp.shape
+        # Volume the Darcy velocity and porosity refer to: the sample (inside the
+        # container) when a mask is given, else the whole image box.
+        if sample is not None:
+            sample = np.asarray(getattr(sample, "values", sample), bool)
+            if sample.shape != pore.shape:
+                raise InputError(f"sample mask shape {sample.shape} differs from the pore image {pore.shape}")
+            self.sample_volume = int(np.count_nonzero(sample))
+            if self.sample_volume == 0:
+                raise InputError("the sample mask is empty (no voxel inside the container)")
+            samp &= np.ascontiguousarray(sample.transpose(self.perm))
+        else:
+            self.sample_volume = int(samp.size)
         if boundary == "sealed":
             nb = 4 if buffer_layers is None else int(buffer_layers)
             if nb < 2:
@@ -192,7 +211,7 @@ class Solver:
         s0, s1, s2 = dom.shape
         sample_region = (slice(nb, nb + L0), slice(self.offset[1], self.offset[1] + L1),
                          slice(self.offset[2], self.offset[2] + L2))
-        self.porosity = float(np.count_nonzero(samp)) / samp.size
+        self.porosity = float(np.count_nonzero(samp)) / self.sample_volume
         if self.porosity == 0.0:
             raise InputError("the pore image has no pore voxels (True = pore); check the "
                              "segmentation or --pore-value/--threshold")
@@ -211,7 +230,7 @@ class Solver:
         del idmap
         dom_c = np.zeros(dom.shape, np.bool_)
         dom_c.reshape(-1)[pos] = True
-        self.connected_porosity = float(np.count_nonzero(dom_c[sample_region])) / samp.size
+        self.connected_porosity = float(np.count_nonzero(dom_c[sample_region])) / self.sample_volume
         self.removed_voxels = int(np.count_nonzero(samp)) - int(np.count_nonzero(dom_c[sample_region]))
         if self.connected_porosity == 0.0:
             raise InputError(f"no pore path percolates along axis {axis} through the sample")
@@ -354,8 +373,7 @@ class Solver:
             bad += s[5]
             if n0 == a:
                 tot = s
-        vol = float(np.prod(self.sample_shape))
-        u = tot[0] / vol
+        u = tot[0] / float(self.sample_volume)
         G = F
         if self.boundary == "sealed":
             nb, L0 = self.buffer_layers, self.sample_shape[0]
