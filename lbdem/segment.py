@@ -9,6 +9,7 @@ read_seg       ``seg.h5`` -> the same ``xarray.Dataset``
 seg_profiles   porosity profiles of a segmentation (``lbdem.analysis.porosity_profiles``)
 seg_from_labels  a label image (e.g. ground truth) -> the same Dataset, for the library
 score          accuracy against a ground-truth label image (data_synth truth)
+estimate_cnr   contrast-to-noise ratio of a raw stack (picks the default filter width)
 find_container, denoise, split_grains, h_maxima_markers  the steps, usable alone
 
 Method
@@ -95,6 +96,7 @@ from .io import normalise_voxel_size
 FILTERS = ("median", "bilateral", "nlmeans", "tv", "gaussian", "none")
 SPLITS = ("hmax", "snow")
 CONTAINERS = ("auto", "none", "cylinder")
+CNR_SWITCH = 1.75  # estimate_cnr below this: Gaussian sigma 1 instead of 2/3 voxel
 MIN_EFFECTIVENESS = 0.655  # Otsu between-class / total variance needed (one Gaussian phase: 2/pi = 0.64)
 
 _DEFAULTS = dict(
@@ -181,6 +183,42 @@ def denoise(image, method="median", size=3):
     else:
         raise ParameterError(f"filter={method!r} is unknown; use one of {', '.join(FILTERS)}")
     return (out * scale + lo).astype(np.float32)
+
+
+def estimate_cnr(raw, n=1_000_000, seed=3):
+    """Contrast-to-noise ratio of a stack, estimated without segmenting it.
+
+    Noise: 1.4826 x the median absolute difference of x-neighbours / sqrt(2) (edges
+    are a minority of the pairs, so the median sees the noise); contrast: the distance
+    between the medians of the two Otsu classes of a sigma-1 Gaussian-smoothed copy.
+
+    The contrast of blurred fine structure is underestimated (data_synth, sigma 1
+    voxel: about 0.65 x the nominal CNR); use it as a relative measure.
+
+    Returns
+    -------
+    float
+    """
+    from scipy import ndimage as ndi
+
+    a = np.asarray(raw)
+    rng = np.random.default_rng(seed)
+    z = rng.integers(0, a.shape[0], n)
+    y = rng.integers(0, a.shape[1], n)
+    x = rng.integers(0, a.shape[2] - 1, n)
+    d = a[z, y, x + 1].astype(np.float64) - a[z, y, x].astype(np.float64)
+    noise = 1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2)
+    step = max(1, int(round((a.size / 4e6) ** (1 / 3))))
+    sm = ndi.gaussian_filter(a[::step, ::step, ::step].astype(np.float32), 1.0 / step)
+    v = _subsample(sm, n=500_000)
+    if np.ptp(v) <= 0:
+        return 0.0
+    t = _otsu(v)
+    hi, lo = v[v > t], v[v <= t]
+    if hi.size == 0 or lo.size == 0:
+        return 0.0
+    contrast = float(np.median(hi) - np.median(lo))
+    return float(contrast / max(noise, 1e-12))
 
 
 def _otsu(values):
@@ -585,7 +623,7 @@ def quaternion_to_rotation(q):
 
 
 # --------------------------------------------------------------------------- main
-def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, container="auto",
+def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=None, container="auto",
             cupping=True, threshold="volume", min_size=None, hole_size=None, split="hmax",
             h=0.2, dt_sigma=1.0, compactness=0.0, flood_smoothed=True, wall_margin=None, halo=1.0,
             wall_shells=6,
@@ -601,8 +639,12 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
         Overrides the stack's attribute; required for a plain array.
     filter : {"gaussian", "median", "bilateral", "nlmeans", "tv", "none"}
         Denoising filter (see :func:`denoise`).
-    filter_size : float
-        Window of the filter, voxels (gaussian: sigma = filter_size / 3).
+    filter_size : float, optional
+        Window of the filter, voxels (gaussian: sigma = filter_size / 3).  Default:
+        from the noise measured by :func:`estimate_cnr`: 2 (sigma 2/3 voxel) when the
+        estimate is at least ``CNR_SWITCH`` = 1.75, else 3 (sigma 1 voxel); 3 for the
+        median.  (The estimate reads about 0.65 x the nominal CNR of a data_synth scan
+        with sigma 1 blur, so the switch sits near a nominal CNR of 2.7.)
     container : {"auto", "none", "cylinder"}
         Container / outside-of-sample masking (see :func:`find_container`).
     cupping : bool
@@ -689,7 +731,14 @@ def segment(stack, *, voxel_size=None, filter="gaussian", filter_size=2, contain
         if progress is not None:
             progress.update(step, force=True, stage=name)
 
-    # 1. denoise
+    # 1. denoise (Gaussian width from the measured noise when filter_size is None)
+    if filter_size is None:
+        cnr_est = estimate_cnr(raw)
+        filter_size = 2.0 if filter != "gaussian" or cnr_est >= CNR_SWITCH else 3.0
+        if filter == "median":
+            filter_size = 3
+        opts["cnr_estimated"] = cnr_est
+    opts["filter_size_used"] = filter_size
     f = denoise(raw, filter, filter_size)
     tick("denoise", 1)
     lo, hi = np.percentile(f[::2, ::2, ::2], [0.5, 99.5])

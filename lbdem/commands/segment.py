@@ -25,8 +25,8 @@ def add_arguments(p):
     g = p.add_argument_group("segmentation")
     g.add_argument("--filter", choices=FILTERS, default="gaussian",
                    help="denoising filter: gaussian (default, sigma = size/3 voxels: the most accurate with the volume-preserving threshold), median, tv; nlmeans/bilateral are slow")
-    g.add_argument("--filter-size", type=float, default=2.0, metavar="VOXELS",
-                   help="filter window, voxels")
+    g.add_argument("--filter-size", type=float, default=None, metavar="VOXELS",
+                   help="filter window, voxels (gaussian: sigma = size/3; default: 2, or 3 when the estimated contrast-to-noise ratio is low, see lbdem.segment.estimate_cnr)")
     g.add_argument("--container", choices=CONTAINERS, default="auto",
                    help="mask a cylindrical container wall and the outside (auto: if found)")
     g.add_argument("--no-cupping", action="store_true",
