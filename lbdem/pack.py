@@ -10,6 +10,8 @@ write_packing      Packing -> ``packing.h5`` (atomic)
 read_packing       ``packing.h5`` -> Packing
 voxelise           Packing + voxel size -> ``xarray.Dataset`` with ``pore`` and ``sample``
 write_bed          that Dataset -> ``bed.nc``
+bed_profiles       porosity profiles of a voxelised bed (:func:`lbdem.analysis.porosity_profiles`)
+levelset_dict      :class:`lbdem.dem.LevelSetShape` -> shape dict (what packing.h5 stores)
 pack               run a scene (:mod:`lbdem.dem.scenes`) from a source and a config
 
 Conventions: positions (x, y, z) in m with z up; quaternions (w, x, y, z) rotating
@@ -60,6 +62,8 @@ FORMAT_VERSION = 1
 __all__ = [
     "Packing",
     "ParticleSource",
+    "bed_profiles",
+    "levelset_dict",
     "pack",
     "read_packing",
     "read_particle_spec",
