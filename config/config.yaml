@@ -9,7 +9,7 @@ voxel_size: null            # m; needed when the stack's metadata has none
 outdir: results
 
 segment:
-  filter: median
+  filter: gaussian          # measured best with the volume-preserving threshold (benchmarks/results/segmentation.md)
 
 grains:
   nodes: 300                # surface nodes per grain for the DEM

@@ -11,7 +11,7 @@ properties:
   segment:
     type: object
     properties:
-      filter: {type: string, enum: [median, bilateral, nlmeans, none]}
+      filter: {type: string, enum: [gaussian, median, bilateral, nlmeans, tv, none]}
   grains:
     type: object
     properties:
