@@ -293,20 +293,21 @@ def build_report(meta, bw, cases, peer):
     L.append("")
     L.append("## lbdem Solver (TRT, tau = 1, periodic, Guo body force)")
     L.append("")
-    L.append("| case | precision | porosity | fluid nodes | setup s | ms/step | MLUPS | bytes/update | "
+    L.append("| case | precision | porosity | fluid nodes | setup s | ms/step | MLUPS | MLUPS per round | bytes/update | "
              "CPU share | copy GB/s (same process) | best GB/s (same process) | roofline MLUPS | roofline fraction | fraction of copy | nbytes/fluid B | tracemalloc peak/fluid B | "
              "peak RSS delta/fluid B |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     summ = {}
     for key, c in cases.items():
         if "error" in c:
-            L.append(f"| {key[0]} | {key[1]} | error: {c['error']} |" + " |" * 11)
+            L.append(f"| {key[0]} | {key[1]} | error: {c['error']} |" + " |" * 15)
             continue
         bpu = c["bytes_per_update"]
         nf = c["n_fluid"]
         rss = "n/a" if c.get("peak_rss_delta_B") is None else f"{c['peak_rss_delta_B'] / nf:.0f}"
         L.append(f"| {key[0]} | {key[1]} | {c['porosity']:.4f} | {nf} | {c['setup_s']:.2f} | "
-                 f"{c['s_per_step'] * 1e3:.2f} | {c['mlups']:.1f} | {bpu:.0f} | {c['cpu_share']:.2f} | {c['copy_Bps'] / 1e9:.1f} | "
+                 f"{c['s_per_step'] * 1e3:.2f} | {c['mlups']:.1f} | {' '.join(f'{x:.1f}' for x in c.get('mlups_rounds', []))} | "
+                 f"{bpu:.0f} | {c['cpu_share']:.2f} | {c['copy_Bps'] / 1e9:.1f} | "
                  f"{c['best_Bps'] / 1e9:.1f} | {c['roof_mlups']:.1f} | "
                  f"{c['roof_frac']:.2f} | {c['copy_frac']:.2f} | {c['nbytes'] / nf:.0f} | "
                  f"{c['tracemalloc_peak_B'] / nf:.0f} | {rss} |")
@@ -314,13 +315,15 @@ def build_report(meta, bw, cases, peer):
     if peer.get("records"):
         L.append(f"## lbmpy (plain C target, OpenMP, periodic {meta['n']}^3 box, MLUPS over all N^3 cells)")
         L.append("")
-        L.append("| what | precision | MLUPS | ms/step | codegen + compile s | CPU share | roofline fraction (2 x 19 values/update) |")
-        L.append("|---|---|---|---|---|---|---|")
+        L.append("| what | precision | MLUPS | MLUPS per round | ms/step | codegen + compile s | CPU share | "
+                 "roofline fraction (2 x 19 values/update) |")
+        L.append("|---|---|---|---|---|---|---|---|")
         for r in peer["records"]:
             if "error" in r:
-                L.append(f"| {r.get('what')} | {r.get('dtype')} | error: {r['error']} | | | | |")
+                L.append(f"| {r.get('what')} | {r.get('dtype')} | error: {r['error']} | | | | | |")
             else:
-                L.append(f"| {r['what']} | {r['dtype']} | {r['mlups']:.1f} | {r['s_per_step'] * 1e3:.2f} | "
+                L.append(f"| {r['what']} | {r['dtype']} | {r['mlups']:.1f} | "
+                         f"{' '.join(f'{x:.1f}' for x in r.get('mlups_rounds', []))} | {r['s_per_step'] * 1e3:.2f} | "
                          f"{r['codegen_s']:.1f} | {r.get('cpu_share', float('nan')):.2f} | {r['roof_frac']:.2f} |")
         L.append("")
     elif peer.get("error"):
@@ -472,6 +475,7 @@ def main(argv=None):
             cases[key] = recs[0]
             continue
         c = dict(ok[0])
+        c["mlups_rounds"] = [r["mlups"] for r in ok]
         for fld in ("mlups", "s_per_step", "setup_s", "roof_mlups", "roof_frac", "copy_frac", "copy_Bps", "best_Bps",
                     "cpu_share"):
             c[fld] = _median([r[fld] for r in ok])
@@ -486,6 +490,7 @@ def main(argv=None):
             ok = [r for recs in peer_runs for r in recs if r.get("what") == what and r.get("dtype") == dt and "mlups" in r]
             if ok:
                 r = dict(ok[0])
+                r["mlups_rounds"] = [x["mlups"] for x in ok]
                 r["mlups"] = _median([x["mlups"] for x in ok])
                 r["s_per_step"] = _median([x["s_per_step"] for x in ok])
                 r["roof_frac"] = _median([x["roof_frac"] for x in ok])
