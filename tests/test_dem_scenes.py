@@ -121,6 +121,33 @@ def test_insertion_sites_never_overlap_and_fit_container():
     assert pos2[:, 2].min() - 0.5e-3 >= pos[:, 2].max() + 0.5e-3 - 1e-12  # above the bed top
 
 
+def test_group_just_released_is_not_taken_for_at_rest():
+    """Regression (issue 5 workflow): a group released at rest must fall before the next comes."""
+    from lbdem.dem.insertion import Inserter
+
+    cyl = {"kind": "cylinder", "lo": [0, 0, 0], "hi": [1e-2, 1e-2, 0.03], "centre": [5e-3, 5e-3],
+           "radius": 5e-3, "periodic": [False] * 3}
+    ins = Inserter(np.zeros(30, int), [1e-3], cyl, group_size=10, drop_height=2e-3, rest_speed=0.014,
+                   max_interval=0.5, rng=np.random.default_rng(0))
+    t_fall = math.sqrt(2 * (2e-3 + 2e-3) / 9.81)  # drop height + one bounding diameter
+    assert ins.min_interval == pytest.approx(t_fall)
+    ins.next_group(0.0, np.zeros((0, 3)), np.zeros(0, int))
+    assert not ins.due(0.002, np.zeros(10))       # released at rest, still in the air
+    assert ins.due(t_fall + 1e-6, np.zeros(10))   # fallen and at rest
+
+
+def test_default_cylinder_height_holds_every_group():
+    """d/D = 0.2 (as sphere-bed-A's library): default height, groups of 10, no 'do not fit' error."""
+    from lbdem.pack import pack
+
+    d = 2e-3
+    cfg = {"insertion": {"group_size": 10}, "stop": {"t_max": 0.35}, "output": {"interval": 0.0}}
+    p = pack(_spheres(30, d=d, density=2500.0), "vacuum", cfg, seed=1, progress=False)
+    s = p.settings
+    assert s["groups"] == 3 and p.n_particles == 30
+    assert p.position[:, 2].max() < s["container"]["hi"][2]
+
+
 # --------------------------------------------------------------------------- scenes (engine)
 def _spheres(n, d=D, density=RHO_P):
     from lbdem.pack import ParticleSource

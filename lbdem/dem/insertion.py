@@ -7,8 +7,9 @@ Modes
     uniformly random orientations in a layer ``drop_height`` above the current bed
     top (highest grain top, or the floor).  The next group comes when the last one
     is *nearly at rest* -- every grain of the last group slower than
-    ``rest_speed`` (m/s) -- or at the latest ``max_interval`` s after the last
-    insertion.
+    ``rest_speed`` (m/s) once it has had the free-fall time of its drop
+    (``min_interval``; a group just released is slow too) -- or at the latest
+    ``max_interval`` s after the last insertion.
 ``rain``
     All grains at once, on a jittered lattice filling a column from ``drop_height``
     above the floor upward: a loose random rain (the 1,000-sphere benchmark).
@@ -149,9 +150,18 @@ class Inserter:
     drop_height : float
         Gap between the bed top and the bottom of the insertion layer, m.
     rest_speed : float
-        Next group when every grain of the last group is slower than this, m/s.
+        Next group when every grain of the last group is slower than this, m/s,
+        and the group has been in for at least ``min_interval``.
     max_interval : float
         Next group at the latest after this long, s.
+    min_interval : float, optional
+        Never the next group sooner than this after the last, s.  Default: the
+        free-fall time ``sqrt(2 (drop_height + 2 r_b) / g)`` of a grain released
+        ``drop_height`` above the bed (``r_b`` the largest bounding radius): a group
+        just released is at rest too, and a rest test alone would stack the next
+        group on it in mid-air (and run out of container height).  ``0`` turns it off.
+    gravity : float
+        m/s^2, for the default ``min_interval``.
     gap, jitter : float
         Site spacing margin and jitter (see :func:`lattice_sites`).
     rng : numpy.random.Generator
@@ -161,7 +171,8 @@ class Inserter:
 
     def __init__(self, shape_ids, bounding_radii, container, *, mode="groups", group_size=10,
                  drop_height=0.0, rest_speed=0.01, max_interval=1.0, gap=0.1, jitter=0.25,
-                 rng=None, segmented_positions=None, segmented_quaternions=None):
+                 rng=None, segmented_positions=None, segmented_quaternions=None,
+                 min_interval=None, gravity=9.81):
         if mode not in ("groups", "rain", "as_segmented"):
             raise ParameterError(f"insertion mode must be groups, rain or as_segmented, got {mode!r}")
         if mode == "groups" and (not isinstance(group_size, (int, np.integer)) or group_size < 1):
@@ -176,6 +187,10 @@ class Inserter:
         self.drop_height = float(drop_height)
         self.rest_speed = float(rest_speed)
         self.max_interval = float(max_interval)
+        if min_interval is None:
+            r_b = float(self.brad.max()) if self.brad.size else 0.0
+            min_interval = math.sqrt(2.0 * (self.drop_height + 2.0 * r_b) / gravity) if gravity > 0 else 0.0
+        self.min_interval = min(float(min_interval), self.max_interval)
         self.gap = float(gap)
         self.jitter = float(jitter)
         self.rng = rng or np.random.default_rng()
@@ -206,6 +221,8 @@ class Inserter:
             return True
         if time - self.last_time >= self.max_interval:
             return True
+        if time - self.last_time < self.min_interval - 1e-12:
+            return False
         g = self.last_group
         return bool(g.size == 0 or np.max(speeds[g]) < self.rest_speed)
 

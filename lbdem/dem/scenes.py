@@ -306,7 +306,7 @@ def _inserter(source, cfg, container, rng):
     return Inserter(sids, source.bounding_radii(), container, mode=ins["mode"], group_size=ins["group_size"],
                     drop_height=ins["drop_height"] * d, rest_speed=ins["rest_speed"] * math.sqrt(cfg["gravity"] * d),
                     max_interval=ins["max_interval"], gap=ins["gap"], jitter=ins["jitter"], rng=rng,
-                    segmented_positions=segp, segmented_quaternions=segq)
+                    segmented_positions=segp, segmented_quaternions=segq, gravity=cfg["gravity"])
 
 
 def _stop(cfg):
