@@ -544,7 +544,12 @@ def pack_shapes(shapes):
         smom[S,3], scyl[S,2] (r, half length), node_off int64[S+1], nodes[M,3],
         sdf_off int64[S], sdf_dims int64[S,3] (nx, ny, nz), sdf_org[S,3] (x, y, z),
         sdf_h[S,3] (hx, hy, hz), sdf_data float32[K], sbox[S,3] (body-frame half
-        extents of the surface))``
+        extents of the surface), clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)``: clu_off int64[S+1]
+        (cluster range per shape), clu_node int64[C+1] (node range per cluster, into
+        ``nodes``), clu_c[C,3] (body-frame centres), clu_r[C] (bounding radii),
+        slip[S] (Lipschitz bound of the shape's signed distance), nbox[S,2,3] (body-frame
+        box [lo, hi] of the nodes), sol[S,2,3] (box of the solid: outside it phi >= 0).  The nodes of
+        each shape are stored cluster by cluster (reordered; same set).
     """
     if len(shapes) == 0:
         raise ParameterError("shapes must hold at least one shape")
@@ -594,7 +599,110 @@ def pack_shapes(shapes):
             sbox[k] = (s.radius, s.radius, 0.5 * s.length)
         else:
             sbox[k] = np.max(np.abs(s.nodes), axis=0)
+    # node clusters: each shape's nodes reordered into compact groups of at most
+    # CLUSTER_NODES nodes (contiguous in ``nodes``), each with a bounding sphere, so
+    # that the narrow phase rejects a whole group with one distance bound
+    clu_off = np.zeros(S + 1, np.int64)
+    clu_node = [0]
+    clu_c, clu_r = [], []
+    for k in range(S):
+        nk = nodes[k]
+        if len(nk) == 0:
+            clu_off[k + 1] = clu_off[k]
+            continue
+        order, groups = _cluster_nodes(nk, CLUSTER_NODES)
+        nodes[k] = nk[order]
+        base = node_off[k]
+        for a, b in groups:
+            pts = nodes[k][a:b]
+            c = pts.mean(axis=0)
+            clu_c.append(c)
+            clu_r.append(float(np.sqrt(np.max(np.sum((pts - c) ** 2, axis=1)))))
+            clu_node.append(base + b)
+        clu_off[k + 1] = clu_off[k] + len(groups)
+    clu_node = np.asarray(clu_node, np.int64)
+    clu_c = np.ascontiguousarray(np.asarray(clu_c, float).reshape(-1, 3)) if clu_c else np.zeros((1, 3))
+    clu_r = np.asarray(clu_r, float) if clu_r else np.zeros(1)
+    # Lipschitz bound of each shape's distance function (analytic: 1; level set: the
+    # largest gradient norm of the trilinear interpolant over all cells, bounded per
+    # cell by the largest difference per spacing of its four edges along each axis)
+    slip = np.ones(S)
+    for k, s in enumerate(shapes):
+        if s.kind == LEVELSET:
+            slip[k] = _trilinear_lipschitz(np.asarray(s.sdf, np.float32).astype(float), s.spacing)
+    # body-frame boxes [lo, hi] (S, 2, 3): of the nodes, and of the solid (the region
+    # where phi can be negative: for a level set every grid cell with a negative corner)
+    nbox = np.zeros((S, 2, 3))
+    sol = np.zeros((S, 2, 3))
+    for k, s in enumerate(shapes):
+        if s.kind == SPHERE:
+            sol[k] = nbox[k] = [[-s.radius] * 3, [s.radius] * 3]
+        elif s.kind == CYLINDER:
+            e = np.array([s.radius, s.radius, 0.5 * s.length])
+            sol[k] = [-e, e]
+            nbox[k] = [nodes[k].min(axis=0), nodes[k].max(axis=0)] if len(nodes[k]) else [-e, e]
+        else:
+            nbox[k] = [nodes[k].min(axis=0), nodes[k].max(axis=0)] if len(nodes[k]) else [[1.0] * 3, [0.0] * 3]
+            f = np.asarray(s.sdf, np.float32)
+            idx = np.argwhere(f < 0)  # (z, y, x)
+            if len(idx) == 0:
+                sol[k] = [[1.0] * 3, [0.0] * 3]  # empty (lo > hi): never penetrated
+                continue
+            dims = np.array(f.shape)[::-1]
+            lo_i = np.maximum(idx.min(axis=0)[::-1] - 1, 0)
+            hi_i = np.minimum(idx.max(axis=0)[::-1] + 1, dims - 1)
+            h = sdf_h[k]
+            sol[k] = [sdf_org[k] + lo_i * h, sdf_org[k] + hi_i * h]
     nodes = np.ascontiguousarray(np.vstack(nodes) if node_off[-1] else np.zeros((1, 3)))
     sdf_data = np.concatenate(sdfs).astype(np.float32) if sdfs else np.zeros(1, np.float32)
     return (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-            sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox)
+            sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox,
+            clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)
+
+
+def _trilinear_lipschitz(f, spacing):
+    """Upper bound of |grad| of the trilinear interpolant of grid values f [z, y, x]
+    (spacing (dz, dy, dx)): the largest over cells of the norm of the per-axis largest
+    edge slopes (the interpolant's derivative along an axis is a convex combination
+    of its four edge slopes)."""
+    if min(f.shape) < 2:
+        return 1.0
+    tot = 0.0
+    for ax in range(3):
+        e = np.abs(np.diff(f, axis=ax)) / float(spacing[ax])
+        # max over the 4 edges of each cell: along the two other axes, pairs of neighbours
+        for other in range(3):
+            if other != ax:
+                sl0 = [slice(None)] * 3
+                sl1 = [slice(None)] * 3
+                sl0[other] = slice(0, -1)
+                sl1[other] = slice(1, None)
+                e = np.maximum(e[tuple(sl0)], e[tuple(sl1)])
+        tot = tot + e * e
+    return float(np.sqrt(np.max(tot))) * 1.0001 + 1e-9
+
+
+#: largest number of surface nodes in one narrow-phase cluster
+CLUSTER_NODES = 8
+
+
+def _cluster_nodes(pts, m):
+    """Recursive median bisection of points along their widest axis into groups of
+    at most ``m``; returns (order, [(start, stop), ...]) into the reordered points."""
+    order = []
+    groups = []
+    stack = [np.arange(len(pts))]
+    while stack:
+        idx = stack.pop()
+        if len(idx) <= m:
+            a = len(order)
+            order.extend(idx.tolist())
+            groups.append((a, len(order)))
+            continue
+        p = pts[idx]
+        ax = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+        srt = idx[np.argsort(p[:, ax], kind="stable")]
+        h = len(srt) // 2
+        stack.append(srt[h:])
+        stack.append(srt[:h])
+    return np.asarray(order, np.int64), groups

@@ -302,10 +302,83 @@ def _zero6(m2, off):
         m2[off + c] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _obb_disjoint(alx, aly, alz, ahx, ahy, ahz, blx, bly, blz, bhx, bhy, bhz,
+                  m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+    """Separating-axis test of box A ([al, ah] in A's frame) and box B ([bl, bh] in B's
+    frame); ``p_B = M p_A + t``.  True when they are disjoint (or a box is empty)."""
+    if alx > ahx or blx > bhx:
+        return True
+    a0 = 0.5 * (ahx - alx)
+    a1 = 0.5 * (ahy - aly)
+    a2 = 0.5 * (ahz - alz)
+    b0 = 0.5 * (bhx - blx)
+    b1 = 0.5 * (bhy - bly)
+    b2 = 0.5 * (bhz - blz)
+    cx = 0.5 * (ahx + alx)
+    cy = 0.5 * (ahy + aly)
+    cz = 0.5 * (ahz + alz)
+    # centre of A's box relative to B's box centre, in B's frame
+    T0 = m00 * cx + m01 * cy + m02 * cz + tx - 0.5 * (bhx + blx)
+    T1 = m10 * cx + m11 * cy + m12 * cz + ty - 0.5 * (bhy + bly)
+    T2 = m20 * cx + m21 * cy + m22 * cz + tz - 0.5 * (bhz + blz)
+    eps = 1e-12
+    A00 = abs(m00) + eps
+    A01 = abs(m01) + eps
+    A02 = abs(m02) + eps
+    A10 = abs(m10) + eps
+    A11 = abs(m11) + eps
+    A12 = abs(m12) + eps
+    A20 = abs(m20) + eps
+    A21 = abs(m21) + eps
+    A22 = abs(m22) + eps
+    # B's axes
+    if abs(T0) > b0 + a0 * A00 + a1 * A01 + a2 * A02:
+        return True
+    if abs(T1) > b1 + a0 * A10 + a1 * A11 + a2 * A12:
+        return True
+    if abs(T2) > b2 + a0 * A20 + a1 * A21 + a2 * A22:
+        return True
+    # A's axes (columns of M)
+    if abs(T0 * m00 + T1 * m10 + T2 * m20) > a0 + b0 * A00 + b1 * A10 + b2 * A20:
+        return True
+    if abs(T0 * m01 + T1 * m11 + T2 * m21) > a1 + b0 * A01 + b1 * A11 + b2 * A21:
+        return True
+    if abs(T0 * m02 + T1 * m12 + T2 * m22) > a2 + b0 * A02 + b1 * A12 + b2 * A22:
+        return True
+    # cross products e_Bi x u_Aj
+    if abs(T2 * m10 - T1 * m20) > b1 * A20 + b2 * A10 + a1 * A02 + a2 * A01:
+        return True
+    if abs(T2 * m11 - T1 * m21) > b1 * A21 + b2 * A11 + a0 * A02 + a2 * A00:
+        return True
+    if abs(T2 * m12 - T1 * m22) > b1 * A22 + b2 * A12 + a0 * A01 + a1 * A00:
+        return True
+    if abs(T0 * m20 - T2 * m00) > b0 * A20 + b2 * A00 + a1 * A12 + a2 * A11:
+        return True
+    if abs(T0 * m21 - T2 * m01) > b0 * A21 + b2 * A01 + a0 * A12 + a2 * A10:
+        return True
+    if abs(T0 * m22 - T2 * m02) > b0 * A22 + b2 * A02 + a0 * A11 + a1 * A10:
+        return True
+    if abs(T1 * m00 - T0 * m10) > b0 * A10 + b1 * A00 + a1 * A22 + a2 * A21:
+        return True
+    if abs(T1 * m01 - T0 * m11) > b0 * A11 + b1 * A01 + a0 * A22 + a2 * A20:
+        return True
+    if abs(T1 * m02 - T0 * m12) > b0 * A12 + b1 * A02 + a0 * A21 + a1 * A20:
+        return True
+    return False
+
+
 @njit(cache=True)
 def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, nodes,
-               sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2, off):
+               sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2, off, clu):
     """Nodes of body A (shape ``sa``) against the signed distance of body B.
+
+    The nodes are visited cluster by cluster (``clu``, see
+    :func:`lbdem.dem.bodies.pack_shapes`): a cluster of bounding radius r_c whose
+    centre lies farther than ``bound_B + r_c`` from B's centre, outside B's grid by
+    more than r_c, or at ``phi_B(c) > L_B r_c`` (L_B: Lipschitz bound of phi_B) holds
+    no penetrating node and is skipped whole; the result is the same as testing every
+    node.
 
     Returns ``(dmax, sw, nx, ny, nz, px, py, pz, nevals)``: the deepest penetration,
     the sum of penetrations, the penetration-weighted sums of ``grad phi_B`` (lab)
@@ -352,41 +425,81 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
     syz = 0.0
     n0 = node_off[sa]
     n1 = node_off[sa + 1]
-    for k in range(n0, n1):
-        ax = nodes[k, 0]
-        ay = nodes[k, 1]
-        az = nodes[k, 2]
-        if ax * (ax - 2.0 * ex) + ay * (ay - 2.0 * ey) + az * (az - 2.0 * ez) > thr:
+    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+    bndb = sbound[sb]
+    lipb = slip[sb]
+    # B's solid box (outside it phi_B >= 0), B's frame
+    gox = sol[sb, 0, 0]
+    goy = sol[sb, 0, 1]
+    goz = sol[sb, 0, 2]
+    gex = sol[sb, 1, 0]
+    gey = sol[sb, 1, 1]
+    gez = sol[sb, 1, 2]
+    if _obb_disjoint(nbox[sa, 0, 0], nbox[sa, 0, 1], nbox[sa, 0, 2], nbox[sa, 1, 0], nbox[sa, 1, 1],
+                     nbox[sa, 1, 2], gox, goy, goz, gex, gey, gez,
+                     m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
+        _zero6(m2, off)
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, n1 - n0
+    for c in range(clu_off[sa], clu_off[sa + 1]):
+        ccx = clu_c[c, 0]
+        ccy = clu_c[c, 1]
+        ccz = clu_c[c, 2]
+        rc = clu_r[c]
+        # bounding sphere of B (A's frame)
+        fx = ccx - ex
+        fy = ccy - ey
+        fz = ccz - ez
+        lim = bndb + rc
+        if fx * fx + fy * fy + fz * fz > lim * lim:
             continue
-        px = m00 * ax + m01 * ay + m02 * az + tx
-        py = m10 * ax + m11 * ay + m12 * az + ty
-        pz = m20 * ax + m21 * ay + m22 * az + tz
-        if px * px + py * py + pz * pz > bb:
+        qx = m00 * ccx + m01 * ccy + m02 * ccz + tx
+        qy = m10 * ccx + m11 * ccy + m12 * ccz + ty
+        qz = m20 * ccx + m21 * ccy + m22 * ccz + tz
+        # outside B's solid box by more than rc: no node of the cluster can penetrate
+        ux = gox - qx if qx < gox else (qx - gex if qx > gex else 0.0)
+        uy = goy - qy if qy < goy else (qy - gey if qy > gey else 0.0)
+        uz = goz - qz if qz < goz else (qz - gez if qz > gez else 0.0)
+        if ux * ux + uy * uy + uz * uz > rc * rc:
             continue
-        ok, phi, gx, gy, gz = body_sdf(sb, px, py, pz, stype, srad, scyl, sdf_off, sdf_dims,
+        ok, phi, gx, gy, gz = body_sdf(sb, qx, qy, qz, stype, srad, scyl, sdf_off, sdf_dims,
                                        sdf_org, sdf_h, sdf_data)
-        if ok and phi < 0.0:
-            w = -phi
-            g = math.sqrt(gx * gx + gy * gy + gz * gz)
-            if g > 0.0:
-                gx /= g
-                gy /= g
-                gz /= g
-            if w > dmax:
-                dmax = w
-            sw += w
-            gxs += w * gx
-            gys += w * gy
-            gzs += w * gz
-            pxs += w * px
-            pys += w * py
-            pzs += w * pz
-            sxx += w * px * px
-            syy += w * py * py
-            szz += w * pz * pz
-            sxy += w * px * py
-            sxz += w * px * pz
-            syz += w * py * pz
+        if ok and phi > lipb * rc:
+            continue
+        for k in range(clu_node[c], clu_node[c + 1]):
+            ax = nodes[k, 0]
+            ay = nodes[k, 1]
+            az = nodes[k, 2]
+            if ax * (ax - 2.0 * ex) + ay * (ay - 2.0 * ey) + az * (az - 2.0 * ez) > thr:
+                continue
+            px = m00 * ax + m01 * ay + m02 * az + tx
+            py = m10 * ax + m11 * ay + m12 * az + ty
+            pz = m20 * ax + m21 * ay + m22 * az + tz
+            if px * px + py * py + pz * pz > bb:
+                continue
+            ok, phi, gx, gy, gz = body_sdf(sb, px, py, pz, stype, srad, scyl, sdf_off, sdf_dims,
+                                           sdf_org, sdf_h, sdf_data)
+            if ok and phi < 0.0:
+                w = -phi
+                g = math.sqrt(gx * gx + gy * gy + gz * gz)
+                if g > 0.0:
+                    gx /= g
+                    gy /= g
+                    gz /= g
+                if w > dmax:
+                    dmax = w
+                sw += w
+                gxs += w * gx
+                gys += w * gy
+                gzs += w * gz
+                pxs += w * px
+                pys += w * py
+                pzs += w * pz
+                sxx += w * px * px
+                syy += w * py * py
+                szz += w * pz * pz
+                sxy += w * px * py
+                sxz += w * px * pz
+                syz += w * py * pz
     nev = n1 - n0
     if sw == 0.0:
         _zero6(m2, off)
@@ -403,7 +516,7 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
 
 
 @njit(cache=True)
-def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes, m2, off):
+def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes, m2, off, clu):
     """Nodes of body A against a sphere (centre xs, radius rs); as :func:`nodes_into`
     but the weighted normal is ``-grad phi_sphere`` (pointing from A into the sphere
     is +grad; we return the direction from the sphere towards A)."""
@@ -431,37 +544,45 @@ def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes, m2, off):
     syz = 0.0
     n0 = node_off[sa]
     n1 = node_off[sa + 1]
-    for k in range(n0, n1):
-        ax = nodes[k, 0] - cx
-        ay = nodes[k, 1] - cy
-        az = nodes[k, 2] - cz
-        d2 = ax * ax + ay * ay + az * az
-        if d2 >= rr:
+    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+    for c in range(clu_off[sa], clu_off[sa + 1]):
+        fx = clu_c[c, 0] - cx
+        fy = clu_c[c, 1] - cy
+        fz = clu_c[c, 2] - cz
+        lim = rs + clu_r[c]
+        if fx * fx + fy * fy + fz * fz >= lim * lim:
             continue
-        d = math.sqrt(d2)
-        w = rs - d
-        if d > 0.0:
-            ax /= d
-            ay /= d
-            az /= d
-        if w > dmax:
-            dmax = w
-        sw += w
-        gxs += w * ax
-        gys += w * ay
-        gzs += w * az
-        qx = nodes[k, 0]
-        qy = nodes[k, 1]
-        qz = nodes[k, 2]
-        pxs += w * qx
-        pys += w * qy
-        pzs += w * qz
-        sxx += w * qx * qx
-        syy += w * qy * qy
-        szz += w * qz * qz
-        sxy += w * qx * qy
-        sxz += w * qx * qz
-        syz += w * qy * qz
+        for k in range(clu_node[c], clu_node[c + 1]):
+            ax = nodes[k, 0] - cx
+            ay = nodes[k, 1] - cy
+            az = nodes[k, 2] - cz
+            d2 = ax * ax + ay * ay + az * az
+            if d2 >= rr:
+                continue
+            d = math.sqrt(d2)
+            w = rs - d
+            if d > 0.0:
+                ax /= d
+                ay /= d
+                az /= d
+            if w > dmax:
+                dmax = w
+            sw += w
+            gxs += w * ax
+            gys += w * ay
+            gzs += w * az
+            qx = nodes[k, 0]
+            qy = nodes[k, 1]
+            qz = nodes[k, 2]
+            pxs += w * qx
+            pys += w * qy
+            pzs += w * qz
+            sxx += w * qx * qx
+            syy += w * qy * qy
+            szz += w * qz * qz
+            sxy += w * qx * qy
+            sxz += w * qx * qz
+            syz += w * qy * qz
     nev = n1 - n0
     if sw == 0.0:
         _zero6(m2, off)
@@ -478,7 +599,7 @@ def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes, m2, off):
 
 @njit(cache=True)
 def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, nodes,
-                  sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2):
+                  sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2, clu):
     """Narrow phase of bodies i and j (``xj`` = periodic image nearest to ``xi``).
 
     Returns ``(delta, nx, ny, nz, cx, cy, cz, nevals)`` with n from j to i;
@@ -533,10 +654,10 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
     if ti == 0 or tj == 0:
         # sphere against a level set: nodes of the level set in the sphere
         if ti == 0:
-            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(sj, xj, qj, xi, srad[si], node_off, nodes, m2, 0)
+            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(sj, xj, qj, xi, srad[si], node_off, nodes, m2, 0, clu)
             sign = -1.0  # returned normal points from the sphere (i) to j
         else:
-            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(si, xi, qi, xj, srad[sj], node_off, nodes, m2, 0)
+            dm, sw, gx, gy, gz, px, py, pz, nev = nodes_into_sphere(si, xi, qi, xj, srad[sj], node_off, nodes, m2, 0, clu)
             sign = 1.0
         if sw == 0.0:
             return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], nev
@@ -547,10 +668,10 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
     # node-based, both ways (symmetrised master/slave)
     d1, w1, g1x, g1y, g1z, p1x, p1y, p1z, ne1 = nodes_into(si, xi, qi, sj, xj, qj, sbound, stype, srad, scyl,
                                                            node_off, nodes, sdf_off, sdf_dims, sdf_org,
-                                                           sdf_h, sdf_data, m2, 0)
+                                                           sdf_h, sdf_data, m2, 0, clu)
     d2, w2, g2x, g2y, g2z, p2x, p2y, p2z, ne2 = nodes_into(sj, xj, qj, si, xi, qi, sbound, stype, srad, scyl,
                                                            node_off, nodes, sdf_off, sdf_dims, sdf_org,
-                                                           sdf_h, sdf_data, m2, 6)
+                                                           sdf_h, sdf_data, m2, 6, clu)
     sw = w1 + w2
     if sw == 0.0:
         return 0.0, 0.0, 0.0, 1.0, xi[0], xi[1], xi[2], ne1 + ne2
@@ -584,7 +705,8 @@ def pair_geometry(si, xi, qi, sj, xj, qj, stype, srad, sbound, scyl, node_off, n
 
 
 @njit(cache=True)
-def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes, m2):
+def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, srad, sbound, node_off, nodes, m2,
+                  clu):
     """Narrow phase of body ``ia`` (positions ``xa``, quaternions ``qa``) against a wall;
     returns ``(delta, n, x_c, nevals)``
     with n pointing from the wall into the container (patch moment in ``m2``)."""
@@ -615,25 +737,30 @@ def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, sr
         syz = 0.0
         n0 = node_off[s]
         n1 = node_off[s + 1]
-        for k in range(n0, n1):
-            qx = nodes[k, 0]
-            qy = nodes[k, 1]
-            qz = nodes[k, 2]
-            d = dist + bx * qx + by * qy + bz * qz
-            if d < 0.0:
-                w = -d
-                if w > dmax:
-                    dmax = w
-                sw += w
-                pxs += w * qx
-                pys += w * qy
-                pzs += w * qz
-                sxx += w * qx * qx
-                syy += w * qy * qy
-                szz += w * qz * qz
-                sxy += w * qx * qy
-                sxz += w * qx * qz
-                syz += w * qy * qz
+        clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+        for c in range(clu_off[s], clu_off[s + 1]):
+            # a cluster whose centre is farther than its radius from the plane is clear
+            if dist + bx * clu_c[c, 0] + by * clu_c[c, 1] + bz * clu_c[c, 2] >= clu_r[c]:
+                continue
+            for k in range(clu_node[c], clu_node[c + 1]):
+                qx = nodes[k, 0]
+                qy = nodes[k, 1]
+                qz = nodes[k, 2]
+                d = dist + bx * qx + by * qy + bz * qz
+                if d < 0.0:
+                    w = -d
+                    if w > dmax:
+                        dmax = w
+                    sw += w
+                    pxs += w * qx
+                    pys += w * qy
+                    pzs += w * qz
+                    sxx += w * qx * qx
+                    syy += w * qy * qy
+                    szz += w * qz * qz
+                    sxy += w * qx * qy
+                    sxz += w * qx * qz
+                    syz += w * qy * qz
         if sw == 0.0:
             return 0.0, wnx, wny, wnz, xa[ia, 0], xa[ia, 1], xa[ia, 2], n1 - n0
         _central_to_lab(R, sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz, syz, m2, 0)
@@ -674,36 +801,46 @@ def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, sr
     syz = 0.0
     n0 = node_off[s]
     n1 = node_off[s + 1]
-    for k in range(n0, n1):
-        ax = nodes[k, 0]
-        ay = nodes[k, 1]
-        az = nodes[k, 2]
-        yx = xa[ia, 0] + R[0] * ax + R[1] * ay + R[2] * az
-        yy = xa[ia, 1] + R[3] * ax + R[4] * ay + R[5] * az
-        fx = yx - wpx
-        fy = yy - wpy
-        rk = math.sqrt(fx * fx + fy * fy)
-        d = rk - wr
-        if d > 0.0:
-            yz = xa[ia, 2] + R[6] * ax + R[7] * ay + R[8] * az
-            if d > dmax:
-                dmax = d
-            sw += d
-            gxs -= d * fx / rk
-            gys -= d * fy / rk
-            # positions relative to the body centre (round-off)
-            ux = yx - xa[ia, 0]
-            uy = yy - xa[ia, 1]
-            uz = yz - xa[ia, 2]
-            pxs += d * ux
-            pys += d * uy
-            pzs += d * uz
-            sxx += d * ux * ux
-            syy += d * uy * uy
-            szz += d * uz * uz
-            sxy += d * ux * uy
-            sxz += d * ux * uz
-            syz += d * uy * uz
+    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+    for c in range(clu_off[s], clu_off[s + 1]):
+        ax = clu_c[c, 0]
+        ay = clu_c[c, 1]
+        az = clu_c[c, 2]
+        fx = xa[ia, 0] + R[0] * ax + R[1] * ay + R[2] * az - wpx
+        fy = xa[ia, 1] + R[3] * ax + R[4] * ay + R[5] * az - wpy
+        # every node within r_c of the centre: radius at most rho_c + r_c
+        if math.sqrt(fx * fx + fy * fy) + clu_r[c] <= wr:
+            continue
+        for k in range(clu_node[c], clu_node[c + 1]):
+            ax = nodes[k, 0]
+            ay = nodes[k, 1]
+            az = nodes[k, 2]
+            yx = xa[ia, 0] + R[0] * ax + R[1] * ay + R[2] * az
+            yy = xa[ia, 1] + R[3] * ax + R[4] * ay + R[5] * az
+            fx = yx - wpx
+            fy = yy - wpy
+            rk = math.sqrt(fx * fx + fy * fy)
+            d = rk - wr
+            if d > 0.0:
+                yz = xa[ia, 2] + R[6] * ax + R[7] * ay + R[8] * az
+                if d > dmax:
+                    dmax = d
+                sw += d
+                gxs -= d * fx / rk
+                gys -= d * fy / rk
+                # positions relative to the body centre (round-off)
+                ux = yx - xa[ia, 0]
+                uy = yy - xa[ia, 1]
+                uz = yz - xa[ia, 2]
+                pxs += d * ux
+                pys += d * uy
+                pzs += d * uz
+                sxx += d * ux * ux
+                syy += d * uy * uy
+                szz += d * uz * uz
+                sxy += d * ux * uy
+                sxz += d * ux * uz
+                syz += d * uy * uz
     if sw == 0.0:
         return 0.0, 0.0, 0.0, 1.0, xa[ia, 0], xa[ia, 1], xa[ia, 2], n1 - n0
     _central_to_lab((1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), sw, pxs, pys, pzs, sxx, syy, szz, sxy, sxz,
@@ -938,12 +1075,13 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
     overlap ``pdelta`` and elastic energy ``pE``; adds node evaluations to ``nev[i]``.
     """
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox) = shapes
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox, clu_off, clu_node, clu_c, clu_r, slip, nbox, sol) = shapes
     N = x.shape[0]
     cap = P[P_CAP]
     mu = P[P_MU]
     scratch = np.empty((N, 16))  # per-body scratch rows (no allocation inside the loop)
     for i in prange(N):
+        clu = (clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)
         si = sid[i]
         xi = x[i]
         cnt = 0
@@ -987,7 +1125,7 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
                 else:
                     delta, nx, ny, nz, cx, cy, cz, ne = pair_geometry(
                         si, xi, q[i], sj, xj, q[j], stype, srad, sbound, scyl, node_off, nodes,
-                        sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2)
+                        sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2, clu)
                     cnt += ne
             if delta <= 0.0:
                 _clear(hist, flag, p)
@@ -1039,7 +1177,7 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
     """Sum of wall forces and torques on body ``a``; returns (F(3), T(3), nevals).
     ``m2`` is a scratch array of 6 floats."""
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox) = shapes
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox, clu_off, clu_node, clu_c, clu_r, slip, nbox, sol) = shapes
     wtype, wp, wn, wr, nwall = walls
     s = sid[a]
     fx = 0.0
@@ -1054,6 +1192,7 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
     xa1 = x[a, 1]
     xa2 = x[a, 2]
     bnd = sbound[s]
+    clu = (clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)
     for k in range(nwall):
         row = a * nwall + k
         # cheap distance pre-check before the narrow phase
@@ -1071,7 +1210,7 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
             continue
         delta, nx, ny, nz, cx, cy, cz, ne = wall_geometry(
             s, x, q, a, wtype[k], wp[k, 0], wp[k, 1], wp[k, 2], wn[k, 0], wn[k, 1], wn[k, 2], wr[k],
-            stype, srad, sbound, node_off, nodes, m2)
+            stype, srad, sbound, node_off, nodes, m2, clu)
         nev += ne
         if delta <= 0.0:
             _clear(whist, wflag, row)
