@@ -264,3 +264,44 @@ def test_twisting_friction_stops_a_spinning_sphere_at_the_model_rate():
     rate = (sim.omegas[0, 2] - w0) / (sim.time - t0)
     expected = -(2 / 3) * mu * m * G * math.sqrt(0.5 * D * delta) / (0.4 * m * (0.5 * D) ** 2)
     assert rate == pytest.approx(expected, rel=0.03)
+
+
+def test_cluster_rejection_gives_the_same_contacts_as_testing_every_node():
+    """The narrow phase skips node clusters (and whole pairs) by exact bounds: its
+    contacts equal those of testing every node, for level set, cylinder and sphere pairs."""
+    from lbdem.dem.bodies import pack_shapes
+    from lbdem.dem.contact import pair_geometry
+
+    shapes = [LevelSetShape.ellipsoid((0.8e-3, 0.5e-3, 0.4e-3), n_nodes=800),
+              LevelSetShape.ellipsoid((0.6e-3, 0.45e-3, 0.3e-3), n_nodes=600),
+              CylinderShape(0.3e-3, 1.0e-3), SphereShape(0.4e-3)]
+    t = pack_shapes(shapes)
+    S = len(shapes)
+    brute = list(t)
+    brute[15] = np.arange(S + 1, dtype=np.int64)          # one cluster per shape
+    brute[16] = t[7].copy()
+    brute[17] = np.zeros((S, 3))
+    brute[18] = np.full(S, 1.0)                            # 1 m: never rejected
+    big = np.array([[-1.0] * 3, [1.0] * 3])
+    brute[20] = np.broadcast_to(big, (S, 2, 3)).copy()
+    brute[21] = brute[20].copy()
+    rng = np.random.default_rng(3)
+    hits = 0
+    for n in range(400):
+        si, sj = int(rng.integers(0, 3)), int(rng.integers(0, 4))
+        qi, qj = rng.normal(size=4), rng.normal(size=4)
+        qi /= np.linalg.norm(qi)
+        qj /= np.linalg.norm(qj)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        xi = np.zeros(3)
+        xj = u * rng.uniform(0.5, 1.2) * (t[2][si] + t[2][sj])
+        out = []
+        for tab in (t, tuple(brute)):
+            m2 = np.zeros(12)
+            r = pair_geometry(si, xi, qi, sj, xj, qj, tab[0], tab[1], tab[2], tab[6], tab[7], tab[8],
+                              tab[9], tab[10], tab[11], tab[12], tab[13], m2, tuple(tab[15:22]))
+            out.append((np.array(r[:7]), m2.copy()))
+        assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+        hits += out[0][0][0] > 0
+    assert 40 < hits < 360  # both contacts and misses were tested
