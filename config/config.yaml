@@ -17,7 +17,7 @@ grains:
 
 pack:
   scenes: [vacuum, plug]    # DEM scenes to run (fluid comes with the LBM coupling)
-  config: config/dem_default.yaml
+  config: config/dem_workflow.yaml  # glass density for the default sphere bed; see the file
 
 voxelise:
   voxel_size: null          # m; null = the stack's voxel size
