@@ -113,11 +113,13 @@ def sphere_source(truth, n):
                           PACK_CONFIG["density"], description="truth-table spheres")
 
 
-def pack_like_truth(source, truth, *, seed=0, threads=1, progress=False):
-    """Vacuum rain of ``source`` into the truth bed's cylinder (PACK_CONFIG)."""
+def pack_like_truth(source, truth, *, seed=0, threads=1, progress=False, t_max=None):
+    """Vacuum rain of ``source`` into the truth bed's cylinder (PACK_CONFIG; ``t_max`` s overrides)."""
     from lbdem.pack import pack
 
     cfg = json.loads(json.dumps(PACK_CONFIG))
+    if t_max is not None:
+        cfg["stop"]["t_max"] = float(t_max)
     cfg["container"] = {"kind": "cylinder", "diameter": 2.0 * float(truth.attrs["container_inner_radius"])}
     cfg["threads"] = threads
     return pack(source, "vacuum", cfg, seed=seed, progress=progress)
@@ -131,7 +133,7 @@ def compare(truth, packing):
     return t, m
 
 
-def run_case(case, grains, workdir, *, nodes=300, seed=0, threads=1):
+def run_case(case, grains, workdir, *, nodes=300, seed=0, threads=1, t_max=None):
     import xarray as xr
 
     from lbdem.pack import read_source
@@ -154,7 +156,7 @@ def run_case(case, grains, workdir, *, nodes=300, seed=0, threads=1):
         source = sphere_source(truth, n)
     t_lib = time.perf_counter() - t1
     t2 = time.perf_counter()
-    p = pack_like_truth(source, truth, seed=seed, threads=threads, progress=True)
+    p = pack_like_truth(source, truth, seed=seed, threads=threads, progress=True, t_max=t_max)
     t_pack = time.perf_counter() - t2
     t3 = time.perf_counter()
     tr, dem = compare(truth, p)
@@ -166,12 +168,13 @@ def run_case(case, grains, workdir, *, nodes=300, seed=0, threads=1):
             "stop": s["stop_reason"], "sim_time_s": p.time, "steps": s["steps"], "dt_s": s["dt"],
             "overlap_over_d": s["final_max_overlap_over_d"], "stiffness": s.get("stiffness_text"),
             "wall_synth_s": t_synth, "wall_library_s": t_lib, "wall_pack_s": t_pack, "wall_profile_s": t_prof,
-            "nodes": nodes if grains == "levelset" else 0, "seed": seed}
+            "nodes": nodes if grains == "levelset" else 0, "seed": seed,
+            "ke_per_grain_over_mgd": float(np.mean(0.5 * np.sum(p.velocity**2, axis=1))) / (9.81 * source.mean_diameter())}
 
 
 def table(rows):
     out = ["| grains packed | n | truth mean | DEM mean | diff | truth central | DEM central | "
-           "radial 1st min truth / DEM (d) | pack wall (s) | verdict (mean within 0.02) |",
+           "radial 1st min truth / DEM (d) | pack wall (s) (stop, simulated) | verdict (mean within 0.02) |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         kind = ("level sets from the segmented scan (%d library grains, %d nodes)" % (r["library_grains"], r["nodes"])
@@ -179,7 +182,7 @@ def table(rows):
         out.append(f"| {kind} | {r['n']} | {r['truth']['mean']:.3f} | {r['dem']['mean']:.3f} | "
                    f"{r['diff_mean']:+.3f} | {r['truth']['central']:.3f} | {r['dem']['central']:.3f} | "
                    f"{r['truth']['radial_first_min_d']:.2f} / {r['dem']['radial_first_min_d']:.2f} | "
-                   f"{r['wall_pack_s']:.0f} | {'pass' if abs(r['diff_mean']) <= 0.02 else 'fail'} |")
+                   f"{r['wall_pack_s']:.0f} ({r['stop']}, {r['sim_time_s']:.3f} s) | {'pass' if abs(r['diff_mean']) <= 0.02 else 'fail'} |")
     return "\n".join(out)
 
 
@@ -190,6 +193,8 @@ def main(argv=None):
     ap.add_argument("--nodes", type=int, default=300, help="surface nodes per library grain")
     ap.add_argument("--seed", type=int, default=0, help="DEM seed")
     ap.add_argument("--threads", type=int, default=1, help="numba threads of the DEM")
+    ap.add_argument("--t-max", type=float, default=None,
+                    help="time limit of the pour, s (default 3; near-spheres roll for long without rolling friction)")
     ap.add_argument("--workdir", default=None, help="folder for stack/truth/library (default: a temp dir)")
     ap.add_argument("--write", action="store_true", help="append the table to benchmarks/results/dem.md")
     args = ap.parse_args(argv)
@@ -197,7 +202,7 @@ def main(argv=None):
     wd.mkdir(parents=True, exist_ok=True)
     rows = []
     for g in args.grains:
-        r = run_case(args.case, g, wd, nodes=args.nodes, seed=args.seed, threads=args.threads)
+        r = run_case(args.case, g, wd, nodes=args.nodes, seed=args.seed, threads=args.threads, t_max=args.t_max)
         print(json.dumps(r, default=float), flush=True)
         rows.append(r)
     print(table(rows))
