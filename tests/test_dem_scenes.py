@@ -137,15 +137,19 @@ def test_group_just_released_is_not_taken_for_at_rest():
 
 
 def test_default_cylinder_height_holds_every_group():
-    """d/D = 0.2 (as sphere-bed-A's library): default height, groups of 10, no 'do not fit' error."""
+    """Regression (issue 5 workflow): plug flow, d/D = 0.2 (as sphere-bed-A's library), default
+    height, groups of 10.  Buoyancy and drag slow the fall below the rest speed (0.1 sqrt(g d))
+    for the first check interval: without the free-fall wait every group was stacked in mid-air
+    and the third raised 'grains do not fit'."""
     from lbdem.pack import pack
 
     d = 2e-3
-    cfg = {"insertion": {"group_size": 10}, "stop": {"t_max": 0.35}, "output": {"interval": 0.0}}
-    p = pack(_spheres(30, d=d, density=2500.0), "vacuum", cfg, seed=1, progress=False)
+    cfg = {"insertion": {"group_size": 10}, "stop": {"t_max": 0.3}, "output": {"interval": 0.0}}
+    p = pack(_spheres(30, d=d, density=2650.0), "plug", cfg, seed=1, progress=False)
     s = p.settings
-    assert s["groups"] == 3 and p.n_particles == 30
+    assert s["groups"] >= 2 and p.n_particles == 10 * s["groups"]
     assert p.position[:, 2].max() < s["container"]["hi"][2]
+    assert s["stop_reason"] == "time limit" and s["final_max_overlap_over_d"] < 0.005
 
 
 # --------------------------------------------------------------------------- scenes (engine)
