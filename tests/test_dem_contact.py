@@ -285,6 +285,10 @@ def test_cluster_rejection_gives_the_same_contacts_as_testing_every_node():
     big = np.array([[-1.0] * 3, [1.0] * 3])
     brute[20] = np.broadcast_to(big, (S, 2, 3)).copy()
     brute[21] = brute[20].copy()
+    brute[22] = np.arange(S + 1, dtype=np.int64)          # one super-cluster per shape
+    brute[23] = np.arange(S + 1, dtype=np.int64)
+    brute[24] = np.zeros((S, 3))
+    brute[25] = np.full(S, 1.0)
     rng = np.random.default_rng(3)
     hits = 0
     for n in range(400):
@@ -300,7 +304,7 @@ def test_cluster_rejection_gives_the_same_contacts_as_testing_every_node():
         for tab in (t, tuple(brute)):
             m2 = np.zeros(12)
             r = pair_geometry(si, xi, qi, sj, xj, qj, tab[0], tab[1], tab[2], tab[6], tab[7], tab[8],
-                              tab[9], tab[10], tab[11], tab[12], tab[13], m2, tuple(tab[15:22]))
+                              tab[9], tab[10], tab[11], tab[12], tab[13], m2, tuple(tab[15:26]))
             out.append((np.array(r[:7]), m2.copy()))
         assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
         hits += out[0][0][0] > 0

@@ -544,11 +544,14 @@ def pack_shapes(shapes):
         smom[S,3], scyl[S,2] (r, half length), node_off int64[S+1], nodes[M,3],
         sdf_off int64[S], sdf_dims int64[S,3] (nx, ny, nz), sdf_org[S,3] (x, y, z),
         sdf_h[S,3] (hx, hy, hz), sdf_data float32[K], sbox[S,3] (body-frame half
-        extents of the surface), clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)``: clu_off int64[S+1]
+        extents of the surface), clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off,
+        sup_clu, sup_c, sup_r)``: clu_off int64[S+1]
         (cluster range per shape), clu_node int64[C+1] (node range per cluster, into
         ``nodes``), clu_c[C,3] (body-frame centres), clu_r[C] (bounding radii),
         slip[S] (Lipschitz bound of the shape's signed distance), nbox[S,2,3] (body-frame
-        box [lo, hi] of the nodes), sol[S,2,3] (box of the solid: outside it phi >= 0).  The nodes of
+        box [lo, hi] of the nodes), sol[S,2,3] (box of the solid: outside it phi >= 0),
+        sup_off int64[S+1], sup_clu int64[G+1], sup_c[G,3], sup_r[G]: super-clusters of
+        consecutive clusters, tested first.  The nodes of
         each shape are stored cluster by cluster (reordered; same set).
     """
     if len(shapes) == 0:
@@ -653,11 +656,28 @@ def pack_shapes(shapes):
             hi_i = np.minimum(idx.max(axis=0)[::-1] + 1, dims - 1)
             h = sdf_h[k]
             sol[k] = [sdf_org[k] + lo_i * h, sdf_org[k] + hi_i * h]
+    # super-clusters: SUPER_CLUSTERS consecutive clusters (neighbours in the bisection tree)
+    sup_off = np.zeros(S + 1, np.int64)
+    sup_clu = [0]
+    sup_c, sup_r = [], []
+    for k in range(S):
+        c0, c1 = int(clu_off[k]), int(clu_off[k + 1])
+        for a in range(c0, c1, SUPER_CLUSTERS):
+            b = min(a + SUPER_CLUSTERS, c1)
+            pts = nodes[k][clu_node[a] - node_off[k]:clu_node[b] - node_off[k]]
+            c = pts.mean(axis=0)
+            sup_c.append(c)
+            sup_r.append(float(np.sqrt(np.max(np.sum((pts - c) ** 2, axis=1)))))
+            sup_clu.append(b)
+        sup_off[k + 1] = len(sup_r)
+    sup_clu = np.asarray(sup_clu, np.int64)
+    sup_c = np.ascontiguousarray(np.asarray(sup_c, float).reshape(-1, 3)) if sup_c else np.zeros((1, 3))
+    sup_r = np.asarray(sup_r, float) if sup_r else np.zeros(1)
     nodes = np.ascontiguousarray(np.vstack(nodes) if node_off[-1] else np.zeros((1, 3)))
     sdf_data = np.concatenate(sdfs).astype(np.float32) if sdfs else np.zeros(1, np.float32)
     return (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
             sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox,
-            clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)
+            clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r)
 
 
 def _trilinear_lipschitz(f, spacing):
@@ -684,6 +704,8 @@ def _trilinear_lipschitz(f, spacing):
 
 #: largest number of surface nodes in one narrow-phase cluster
 CLUSTER_NODES = 8
+#: clusters per super-cluster (the first level of the narrow-phase rejection)
+SUPER_CLUSTERS = 8
 
 
 def _cluster_nodes(pts, m):

@@ -173,7 +173,7 @@ def quat_matrix(q0, q1, q2, q3):
             2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sdf_cylinder(px, py, pz, r, hl):
     """Signed distance of a solid cylinder (axis z, radius r, half length hl) and its
     unit gradient at (px, py, pz)."""
@@ -195,7 +195,7 @@ def sdf_cylinder(px, py, pz, r, hl):
     return dz, 0.0, 0.0, sz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sdf_grid(data, off, nx, ny, nz, ox, oy, oz, hx, hy, hz, px, py, pz):
     """Trilinear signed distance and its gradient on a level-set grid.
 
@@ -368,6 +368,21 @@ def _obb_disjoint(alx, aly, alz, ahx, ahy, ahz, blx, bly, blz, bhx, bhy, bhz,
     return False
 
 
+@njit(cache=True, inline="always")
+def _phi_scalar(tb, data, goff, gnx, gny, gnz, gox, goy, goz, ghx, ghy, ghz, rs, cr, chl, px, py, pz):
+    """:func:`body_sdf` of one shape with its table entries passed as scalars (one
+    array argument: no per-call array bookkeeping in the hot loops)."""
+    if tb == 2:
+        return sdf_grid(data, goff, gnx, gny, gnz, gox, goy, goz, ghx, ghy, ghz, px, py, pz)
+    if tb == 1:
+        d, gx, gy, gz = sdf_cylinder(px, py, pz, cr, chl)
+        return True, d, gx, gy, gz
+    rr = math.sqrt(px * px + py * py + pz * pz)
+    if rr > 1e-300:
+        return True, rr - rs, px / rr, py / rr, pz / rr
+    return True, -rs, 0.0, 0.0, 1.0
+
+
 @njit(cache=True)
 def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, nodes,
                sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, m2, off, clu):
@@ -425,9 +440,23 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
     syz = 0.0
     n0 = node_off[sa]
     n1 = node_off[sa + 1]
-    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r = clu
     bndb = sbound[sb]
     lipb = slip[sb]
+    tb = stype[sb]
+    goff = sdf_off[sb]
+    gnx = sdf_dims[sb, 0]
+    gny = sdf_dims[sb, 1]
+    gnz = sdf_dims[sb, 2]
+    g0x = sdf_org[sb, 0]
+    g0y = sdf_org[sb, 1]
+    g0z = sdf_org[sb, 2]
+    ghx = sdf_h[sb, 0]
+    ghy = sdf_h[sb, 1]
+    ghz = sdf_h[sb, 2]
+    brs = srad[sb]
+    bcr = scyl[sb, 0]
+    bchl = scyl[sb, 1]
     # B's solid box (outside it phi_B >= 0), B's frame
     gox = sol[sb, 0, 0]
     goy = sol[sb, 0, 1]
@@ -440,66 +469,82 @@ def nodes_into(sa, xa, qa, sb, xb, qb, sbound, stype, srad, scyl, node_off, node
                      m00, m01, m02, m10, m11, m12, m20, m21, m22, tx, ty, tz):
         _zero6(m2, off)
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, n1 - n0
-    for c in range(clu_off[sa], clu_off[sa + 1]):
-        ccx = clu_c[c, 0]
-        ccy = clu_c[c, 1]
-        ccz = clu_c[c, 2]
-        rc = clu_r[c]
-        # bounding sphere of B (A's frame)
-        fx = ccx - ex
-        fy = ccy - ey
-        fz = ccz - ez
-        lim = bndb + rc
+    for sg in range(sup_off[sa], sup_off[sa + 1]):
+        # super-cluster, then cluster: no node within r of a centre c can be inside B
+        # when c is farther than bound_B + r from B's centre (e), farther than r from
+        # B's solid box, or at phi_B(c) > L_B r
+        fx = sup_c[sg, 0] - ex
+        fy = sup_c[sg, 1] - ey
+        fz = sup_c[sg, 2] - ez
+        lim = bndb + sup_r[sg]
         if fx * fx + fy * fy + fz * fz > lim * lim:
             continue
-        qx = m00 * ccx + m01 * ccy + m02 * ccz + tx
-        qy = m10 * ccx + m11 * ccy + m12 * ccz + ty
-        qz = m20 * ccx + m21 * ccy + m22 * ccz + tz
-        # outside B's solid box by more than rc: no node of the cluster can penetrate
+        qx = m00 * sup_c[sg, 0] + m01 * sup_c[sg, 1] + m02 * sup_c[sg, 2] + tx
+        qy = m10 * sup_c[sg, 0] + m11 * sup_c[sg, 1] + m12 * sup_c[sg, 2] + ty
+        qz = m20 * sup_c[sg, 0] + m21 * sup_c[sg, 1] + m22 * sup_c[sg, 2] + tz
         ux = gox - qx if qx < gox else (qx - gex if qx > gex else 0.0)
         uy = goy - qy if qy < goy else (qy - gey if qy > gey else 0.0)
         uz = goz - qz if qz < goz else (qz - gez if qz > gez else 0.0)
-        if ux * ux + uy * uy + uz * uz > rc * rc:
+        if ux * ux + uy * uy + uz * uz > sup_r[sg] * sup_r[sg]:
             continue
-        ok, phi, gx, gy, gz = body_sdf(sb, qx, qy, qz, stype, srad, scyl, sdf_off, sdf_dims,
-                                       sdf_org, sdf_h, sdf_data)
-        if ok and phi > lipb * rc:
+        ok, phi, gx, gy, gz = _phi_scalar(tb, sdf_data, goff, gnx, gny, gnz, g0x, g0y, g0z, ghx, ghy, ghz,
+                                          brs, bcr, bchl, qx, qy, qz)
+        if ok and phi > lipb * sup_r[sg]:
             continue
-        for k in range(clu_node[c], clu_node[c + 1]):
-            ax = nodes[k, 0]
-            ay = nodes[k, 1]
-            az = nodes[k, 2]
-            if ax * (ax - 2.0 * ex) + ay * (ay - 2.0 * ey) + az * (az - 2.0 * ez) > thr:
+        for c in range(sup_clu[sg], sup_clu[sg + 1]):
+            fx = clu_c[c, 0] - ex
+            fy = clu_c[c, 1] - ey
+            fz = clu_c[c, 2] - ez
+            lim = bndb + clu_r[c]
+            if fx * fx + fy * fy + fz * fz > lim * lim:
                 continue
-            px = m00 * ax + m01 * ay + m02 * az + tx
-            py = m10 * ax + m11 * ay + m12 * az + ty
-            pz = m20 * ax + m21 * ay + m22 * az + tz
-            if px * px + py * py + pz * pz > bb:
+            qx = m00 * clu_c[c, 0] + m01 * clu_c[c, 1] + m02 * clu_c[c, 2] + tx
+            qy = m10 * clu_c[c, 0] + m11 * clu_c[c, 1] + m12 * clu_c[c, 2] + ty
+            qz = m20 * clu_c[c, 0] + m21 * clu_c[c, 1] + m22 * clu_c[c, 2] + tz
+            ux = gox - qx if qx < gox else (qx - gex if qx > gex else 0.0)
+            uy = goy - qy if qy < goy else (qy - gey if qy > gey else 0.0)
+            uz = goz - qz if qz < goz else (qz - gez if qz > gez else 0.0)
+            if ux * ux + uy * uy + uz * uz > clu_r[c] * clu_r[c]:
                 continue
-            ok, phi, gx, gy, gz = body_sdf(sb, px, py, pz, stype, srad, scyl, sdf_off, sdf_dims,
-                                           sdf_org, sdf_h, sdf_data)
-            if ok and phi < 0.0:
-                w = -phi
-                g = math.sqrt(gx * gx + gy * gy + gz * gz)
-                if g > 0.0:
-                    gx /= g
-                    gy /= g
-                    gz /= g
-                if w > dmax:
-                    dmax = w
-                sw += w
-                gxs += w * gx
-                gys += w * gy
-                gzs += w * gz
-                pxs += w * px
-                pys += w * py
-                pzs += w * pz
-                sxx += w * px * px
-                syy += w * py * py
-                szz += w * pz * pz
-                sxy += w * px * py
-                sxz += w * px * pz
-                syz += w * py * pz
+            ok, phi, gx, gy, gz = _phi_scalar(tb, sdf_data, goff, gnx, gny, gnz, g0x, g0y, g0z, ghx, ghy, ghz,
+                                              brs, bcr, bchl, qx, qy, qz)
+            if ok and phi > lipb * clu_r[c]:
+                continue
+            for k in range(clu_node[c], clu_node[c + 1]):
+                ax = nodes[k, 0]
+                ay = nodes[k, 1]
+                az = nodes[k, 2]
+                if ax * (ax - 2.0 * ex) + ay * (ay - 2.0 * ey) + az * (az - 2.0 * ez) > thr:
+                    continue
+                px = m00 * ax + m01 * ay + m02 * az + tx
+                py = m10 * ax + m11 * ay + m12 * az + ty
+                pz = m20 * ax + m21 * ay + m22 * az + tz
+                if px * px + py * py + pz * pz > bb:
+                    continue
+                ok, phi, gx, gy, gz = _phi_scalar(tb, sdf_data, goff, gnx, gny, gnz, g0x, g0y, g0z,
+                                                  ghx, ghy, ghz, brs, bcr, bchl, px, py, pz)
+                if ok and phi < 0.0:
+                    w = -phi
+                    g = math.sqrt(gx * gx + gy * gy + gz * gz)
+                    if g > 0.0:
+                        gx /= g
+                        gy /= g
+                        gz /= g
+                    if w > dmax:
+                        dmax = w
+                    sw += w
+                    gxs += w * gx
+                    gys += w * gy
+                    gzs += w * gz
+                    pxs += w * px
+                    pys += w * py
+                    pzs += w * pz
+                    sxx += w * px * px
+                    syy += w * py * py
+                    szz += w * pz * pz
+                    sxy += w * px * py
+                    sxz += w * px * pz
+                    syz += w * py * pz
     nev = n1 - n0
     if sw == 0.0:
         _zero6(m2, off)
@@ -544,7 +589,7 @@ def nodes_into_sphere(sa, xa, qa, xs, rs, node_off, nodes, m2, off, clu):
     syz = 0.0
     n0 = node_off[sa]
     n1 = node_off[sa + 1]
-    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r = clu
     for c in range(clu_off[sa], clu_off[sa + 1]):
         fx = clu_c[c, 0] - cx
         fy = clu_c[c, 1] - cy
@@ -737,7 +782,7 @@ def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, sr
         syz = 0.0
         n0 = node_off[s]
         n1 = node_off[s + 1]
-        clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+        clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r = clu
         for c in range(clu_off[s], clu_off[s + 1]):
             # a cluster whose centre is farther than its radius from the plane is clear
             if dist + bx * clu_c[c, 0] + by * clu_c[c, 1] + bz * clu_c[c, 2] >= clu_r[c]:
@@ -801,7 +846,7 @@ def wall_geometry(s, xa, qa, ia, wt, wpx, wpy, wpz, wnx, wny, wnz, wr, stype, sr
     syz = 0.0
     n0 = node_off[s]
     n1 = node_off[s + 1]
-    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol = clu
+    clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r = clu
     for c in range(clu_off[s], clu_off[s + 1]):
         ax = clu_c[c, 0]
         ay = clu_c[c, 1]
@@ -1075,13 +1120,14 @@ def pair_forces(x, v, w, q, sid, mass, start, pj, hist, flag, pF, pTi, pTj, pdel
     overlap ``pdelta`` and elastic energy ``pE``; adds node evaluations to ``nev[i]``.
     """
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox, clu_off, clu_node, clu_c, clu_r, slip, nbox, sol) = shapes
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox, clu_off, clu_node, clu_c, clu_r, slip, nbox, sol,
+     sup_off, sup_clu, sup_c, sup_r) = shapes
     N = x.shape[0]
     cap = P[P_CAP]
     mu = P[P_MU]
     scratch = np.empty((N, 16))  # per-body scratch rows (no allocation inside the loop)
     for i in prange(N):
-        clu = (clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)
+        clu = (clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r)
         si = sid[i]
         xi = x[i]
         cnt = 0
@@ -1177,7 +1223,8 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
     """Sum of wall forces and torques on body ``a``; returns (F(3), T(3), nevals).
     ``m2`` is a scratch array of 6 floats."""
     (stype, srad, sbound, ssize, svol, smom, scyl, node_off, nodes,
-     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox, clu_off, clu_node, clu_c, clu_r, slip, nbox, sol) = shapes
+     sdf_off, sdf_dims, sdf_org, sdf_h, sdf_data, sbox, clu_off, clu_node, clu_c, clu_r, slip, nbox, sol,
+     sup_off, sup_clu, sup_c, sup_r) = shapes
     wtype, wp, wn, wr, nwall = walls
     s = sid[a]
     fx = 0.0
@@ -1192,7 +1239,7 @@ def wall_forces_one(a, x, v, w, q, sid, mass, whist, wflag, wdelta, wE, walls, P
     xa1 = x[a, 1]
     xa2 = x[a, 2]
     bnd = sbound[s]
-    clu = (clu_off, clu_node, clu_c, clu_r, slip, nbox, sol)
+    clu = (clu_off, clu_node, clu_c, clu_r, slip, nbox, sol, sup_off, sup_clu, sup_c, sup_r)
     for k in range(nwall):
         row = a * nwall + k
         # cheap distance pre-check before the narrow phase
