@@ -50,3 +50,21 @@ def test_command_uses_labels_as_sample(tmp_path, capsys):
     n_s = (labels >= 0).sum()
     assert k_core["porosity"] == pytest.approx((labels == 0).sum() / n_s)
     assert k_core["k_lu"] == pytest.approx(k_box["k_lu"] * labels.size / n_s, rel=1e-9)
+
+
+def test_crop_to_bed_removes_freeboard_and_outside_slices():
+    """A settled bed under empty fluid: only floor..bed height is kept for the LBM."""
+    from lbdem.commands.permeability import crop_to_bed
+
+    rng = np.random.default_rng(3)
+    pore = np.ones((40, 16, 16), bool)
+    pore[:25] = rng.random((25, 16, 16)) < 0.45  # bed 25 slices high
+    sample = np.ones_like(pore)
+    sample[-1] = False  # a slice above the container (as voxelise may write)
+    pore &= sample
+    p2, s2, crop = crop_to_bed(pore, sample, 1e-4)
+    assert crop == (0, 25)
+    assert p2.shape == (25, 16, 16) and s2.shape == (25, 16, 16)
+    full = np.zeros((10, 8, 8), bool)
+    full[:, 2:6, 2:6] = True
+    assert crop_to_bed(full, None, 1e-4)[2] is None  # filled to the top: unchanged

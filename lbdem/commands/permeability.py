@@ -60,6 +60,10 @@ def add_arguments(parser):
     parser.add_argument("--json", default=None, metavar="OUT",
                         help="write the result as JSON to this file (SI units; k_lu in voxel^2)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--region", choices=["image", "bed"], default="image",
+                        help="image: the whole image; bed: crop along z to the bed (floor to bed "
+                             "height, the free surface's half-density level), for settled packings "
+                             "with empty space above them")
     parser.add_argument("--whole-box", action="store_true",
                         help="average the Darcy velocity over the whole image box, not over the "
                              "sample mask (labels >= 0 or a 'sample' dataset) found in the file")
@@ -98,6 +102,33 @@ def pore_from_image(img, pore_value=None, threshold=None, source="IMAGE"):
         return a == 0  # labels: 0 pore, 1..N grains, -1 wall, -2 outside
     raise InputError(f"{source} is a grey ({a.dtype}) image: pass --pore-value V or "
                      "--threshold T to say which voxels are pore")
+
+
+def crop_to_bed(pore, sample, voxel_size):
+    """Crop a bed image along z to the bed: floor to bed height (lbdem.analysis.bed_extent).
+
+    Removes the empty freeboard above a settled bed (and slices outside the container),
+    whose free flow would otherwise dominate the permeability.  An image filled with
+    grains to its top is returned unchanged.  Returns (pore, sample, (k0, k1) or None).
+    """
+    import numpy as np
+
+    from ..analysis import bed_extent
+    from ..io import normalise_voxel_size
+
+    samp = np.ones(pore.shape, bool) if sample is None else sample
+    n_s = samp.sum(axis=(1, 2)).astype(float)
+    n_solid = (samp & ~pore).sum(axis=(1, 2)).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        phi = np.where(n_s > 0, n_solid / n_s, np.nan)
+    dz = normalise_voxel_size(voxel_size)[0] if voxel_size is not None else 1.0
+    k0, H = bed_extent(phi, n_s > 0, dz)
+    k1 = min(pore.shape[0], k0 + int(round(H / dz)))
+    if k0 == 0 and k1 == pore.shape[0]:
+        return pore, sample, None
+    pore = np.ascontiguousarray(pore[k0:k1])
+    sample = None if sample is None else np.ascontiguousarray(sample[k0:k1])
+    return pore, sample, (k0, k1)
 
 
 def sample_mask(args, img):
@@ -145,6 +176,11 @@ def run(args):
     pore = pore_from_image(img.values, args.pore_value, args.threshold, source=args.image)
     pore = np.ascontiguousarray(pore)
     sample = sample_mask(args, img)
+    if args.region == "bed":
+        pore, sample, crop = crop_to_bed(pore, sample, img.attrs.get("voxel_size"))
+        if crop is not None:
+            print(f"region bed: z slices {crop[0]}..{crop[1] - 1} of {img.shape[0]} "
+                  "(floor to bed height, lbdem.analysis definitions)")
     read_s = time.perf_counter() - t0
     res = permeability(pore, vs, axis=args.axis, collision=args.collision, tau=args.tau,
                        tol=args.tol, max_steps=args.max_steps, boundary=args.boundary,

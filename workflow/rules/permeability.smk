@@ -15,7 +15,7 @@ rule permeability:
         "--axis {params.p[axis]} --boundary {params.p[boundary]} "
         "--collision {params.p[collision]} --tau {params.p[tau]} --tol {params.p[tol]} "
         "--max-steps {params.p[max_steps]} --precision {params.p[precision]} "
-        "--json {output} > {log} 2>&1"
+        "--region bed --json {output} > {log} 2>&1"
 
 
 rule profile:
