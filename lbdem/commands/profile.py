@@ -18,6 +18,9 @@ def add_arguments(p):
     p.add_argument("--out", required=True, help="output NetCDF file")
     p.add_argument("--grain-diameter", type=float, default=None, metavar="M",
                    help="grain diameter in m (default: Sauter mean of the image's grain table, if any)")
+    p.add_argument("--grain-diameter-from", default=None, metavar="FILE",
+                   help="take the grain diameter (Sauter mean, m) from this file's grain table, e.g. "
+                        "the seg.h5 whose grains a DEM bed packs")
     p.add_argument("--margin", type=float, default=None, metavar="M",
                    help="wall/floor/surface margin of the central region in m (default 2 grain diameters)")
     add_stack_options(p)
@@ -30,6 +33,8 @@ def run(args):
 
     bed = load_bed(args.image, args)
     d = args.grain_diameter or bed.grain_diameter
+    if d is None and args.grain_diameter_from:
+        d = load_bed(args.grain_diameter_from).grain_diameter
     ds = porosity_profiles(bed.pore, bed.voxel_size, sample=bed.sample, grain_diameter=d,
                            margin=args.margin, cylinder=bed.cylinder)
     ds.attrs["source"] = str(args.image)

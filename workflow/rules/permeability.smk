@@ -20,10 +20,11 @@ rule permeability:
 
 rule profile:
     input:
-        pore_file,
+        bed=pore_file,
+        seg=f"{OUT}/seg.h5",
     output:
         f"{OUT}/profile_{{bed}}.nc",
     log:
         f"{OUT}/logs/profile_{{bed}}.log",
     shell:
-        "lbdem profile {input} --out {output} > {log} 2>&1"
+        "lbdem profile {input.bed} --grain-diameter-from {input.seg} --out {output} > {log} 2>&1"
