@@ -158,10 +158,9 @@ def porosity_profiles(pore, voxel_size, *, sample=None, cylinder="auto", grain_d
         yy, xx = np.nonzero(cols)
         ylo, yhi = yy.min() * vs[1], (yy.max() + 1) * vs[1]
         xlo, xhi = xx.min() * vs[2], (xx.max() + 1) * vs[2]
-        wall_dist = np.minimum.reduce(
-            [yc[:, None] - ylo + 0 * xc[None, :], yhi - yc[:, None] + 0 * xc[None, :],
-             xc[None, :] - xlo + 0 * yc[:, None], xhi - xc[None, :] + 0 * yc[:, None]]
-        )
+        dy = np.minimum(yc - ylo, yhi - yc)[:, None]
+        dxw = np.minimum(xc - xlo, xhi - xc)[None, :]
+        wall_dist = np.minimum(dy, dxw)  # distance to the nearest lateral face, (ny, nx)
         geometry = "box"
     lateral = float(min(ny * vs[1], nx * vs[2]))
     if margin is None:
