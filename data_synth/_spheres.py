@@ -26,6 +26,12 @@ def _container_labels(ny, nx, dxy, cx, cy, r_in, r_out):
     return out
 
 
+@njit(cache=True, inline="always")
+def _index_range(c, r, d, n):
+    """First and last voxel index (clipped to 0..n-1) whose centre can lie in [c - r, c + r]."""
+    return max(int(np.floor((c - r) / d - 0.5)), 0), min(int(np.ceil((c + r) / d - 0.5)), n - 1)
+
+
 @njit(cache=True, parallel=True)
 def _rasterise_spheres(labels, centres, radii, vs):
     """Write label k+1 into voxels whose centre lies inside sphere k (non-overlapping)."""
@@ -35,12 +41,9 @@ def _rasterise_spheres(labels, centres, radii, vs):
         cx, cy, cz = centres[k, 0], centres[k, 1], centres[k, 2]
         r = radii[k]
         r2 = r * r
-        z0 = max(int(np.floor((cz - r) / dz - 0.5)), 0)
-        z1 = min(int(np.ceil((cz + r) / dz - 0.5)), nz - 1)
-        y0 = max(int(np.floor((cy - r) / dy - 0.5)), 0)
-        y1 = min(int(np.ceil((cy + r) / dy - 0.5)), ny - 1)
-        x0 = max(int(np.floor((cx - r) / dx - 0.5)), 0)
-        x1 = min(int(np.ceil((cx + r) / dx - 0.5)), nx - 1)
+        z0, z1 = _index_range(cz, r, dz, nz)
+        y0, y1 = _index_range(cy, r, dy, ny)
+        x0, x1 = _index_range(cx, r, dx, nx)
         for iz in range(z0, z1 + 1):
             pz = (iz + 0.5) * dz - cz
             for iy in range(y0, y1 + 1):
@@ -64,12 +67,9 @@ def _rasterise_spheres_nearest(labels, centres, radii, vs):
         cx, cy, cz = centres[k, 0], centres[k, 1], centres[k, 2]
         r = radii[k]
         r2 = r * r
-        z0 = max(int(np.floor((cz - r) / dz - 0.5)), 0)
-        z1 = min(int(np.ceil((cz + r) / dz - 0.5)), nz - 1)
-        y0 = max(int(np.floor((cy - r) / dy - 0.5)), 0)
-        y1 = min(int(np.ceil((cy + r) / dy - 0.5)), ny - 1)
-        x0 = max(int(np.floor((cx - r) / dx - 0.5)), 0)
-        x1 = min(int(np.ceil((cx + r) / dx - 0.5)), nx - 1)
+        z0, z1 = _index_range(cz, r, dz, nz)
+        y0, y1 = _index_range(cy, r, dy, ny)
+        x0, x1 = _index_range(cx, r, dx, nx)
         for iz in range(z0, z1 + 1):
             pz = (iz + 0.5) * dz
             for iy in range(y0, y1 + 1):
