@@ -130,6 +130,27 @@ def test_time_step_from_stiffness_and_refusal():
                    dt=1.01 * hz.dt_critical, progress=False)
 
 
+def test_time_step_of_elongated_bodies_resolves_central_and_lever_contacts():
+    # dt = min(0.05 t_c(central), 0.1 t_c(worst lever)); the worst-case (tip) impact of a
+    # 4:1 ellipsoid still rebounds close to the set restitution at that step
+    e = 0.5
+    ell = LevelSetShape.ellipsoid((0.8e-3, 0.2e-3, 0.2e-3), n_nodes=800)
+    mat = Material(RHO, law="linear", stiffness=100.0, restitution=e)
+    sim = Simulation([ell], mat, Container.box((0, 0, 0), (0.01, 0.01, 0.02)), gravity=(0, 0, 0),
+                     progress=False, threads=1)
+    m = RHO * ell.volume
+    assert sim.contact_duration_central == pytest.approx(math.pi * math.sqrt(0.5 * m / 100.0), rel=1e-12)
+    assert sim.contact_duration < 0.6 * sim.contact_duration_central  # rotation shortens it
+    assert sim.dt == pytest.approx(min(0.05 * sim.contact_duration_central, 0.1 * sim.contact_duration),
+                                   rel=1e-12)
+    assert sim.dt > 0.05 * sim.contact_duration  # larger than the old rule
+    # flat impact (central contact): restitution within 2 %
+    sim.add([0], [[5e-3, 5e-3, 0.2e-3 + 1e-6]], velocities=[[0, 0, -0.1]])
+    sim.step(int(4 * sim.contact_duration_central / sim.dt) + 50)
+    assert sim.contact_count == 0
+    assert sim.velocities[0, 2] / 0.1 == pytest.approx(e, rel=0.02)
+
+
 def test_default_stiffness_from_bed_load():
     # k_n = 3.6 rho g H d^2 / (0.004 d)
     sim = Simulation([SphereShape(D / 2)], Material(RHO, law="linear"), _box(h=20e-3), progress=False)

@@ -524,6 +524,7 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
         "stiffness_N_m": float(getattr(sim, "stiffness", float("nan"))),
         "youngs_modulus_Pa": getattr(sim, "youngs_modulus", None),
         "contact_duration_s": float(getattr(sim, "contact_duration", float("nan"))),
+        "contact_duration_central_s": float(getattr(sim, "contact_duration_central", float("nan"))),
         "stiffness_text": _stiffness_text(sim, cfg),
         **sc.info,
     }

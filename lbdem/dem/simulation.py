@@ -22,10 +22,18 @@ Time step and stiffness
   0.33 % in that pour, 0.2-0.3 % in small pours of spheres, cylinders, ellipsoids).
 - Contact duration: linear ``t_c = pi sqrt(m*/k_n)``; Hertz
   ``t_c = 2.87 (m*^2 / (R* E*^2 v_ref))^(1/5)`` at ``v_ref = max(sqrt(2 |g| H), 0.1
-  m/s)``, with ``m*`` half the smallest effective mass (translation, or rotation
-  ``I_k / lever_k^2`` for non-spherical bodies) and ``R*`` half the smallest radius.
-- ``dt = dt_fraction * t_c`` (default 0.05; for Hertz also at most 0.2 Rayleigh
-  times).  ``dt_critical = 0.2 t_c`` (Hertz: at most one Rayleigh time) is the
+  m/s)``, with ``R*`` half the smallest radius and ``m*`` half an effective mass:
+  ``contact_duration`` (the shortest, worst case) uses the smallest effective mass
+  through translation or rotation (``I_k / lever_k^2``: a contact at the largest
+  lever, normal across it, on a non-spherical body); ``contact_duration_central``
+  uses the smallest mass (a contact through the centre, exact for spheres).
+- ``dt = min(dt_fraction * t_c_central, worst_fraction * t_c)`` (defaults 0.05 and
+  0.1: every contact through the centre is resolved by >= 20 steps and the worst
+  lever contact by >= 10; spheres: 0.05 t_c; for Hertz also at most 0.2 Rayleigh
+  times).  Elongated library sand grains have a rotational effective mass ~1/4 of
+  their mass, so their worst-case t_c is ~1.9x shorter than the central one and
+  ``dt`` is ~0.094 t_c (0.05 t_c before this rule: half the steps for the same
+  pour).  ``dt_critical = 0.2 t_c`` (Hertz: at most one Rayleigh time) is the
   stable limit enforced: the single undamped contact limit ``2 sqrt(m*/k)`` =
   0.64 t_c divided by sqrt(10) for a body pressed by ~10 contacts at once. A larger
   user ``dt`` raises ParameterError.
@@ -71,7 +79,11 @@ class Simulation:
         Time step, s. None: ``dt_fraction`` of the contact duration. A value above
         :attr:`dt_critical` raises ParameterError.
     dt_fraction : float
-        Fraction of the contact duration used as the default time step.
+        Default time step as a fraction of the central contact duration
+        (:attr:`contact_duration_central`).
+    worst_fraction : float
+        ... and at most this fraction of the worst-case contact duration
+        (:attr:`contact_duration`, rotation included).
     threads : int, optional
         numba threads (default: all, or 1 while the load average exceeds the
         number of cores: parallel steps then wait on each other's time slices).
@@ -98,13 +110,17 @@ class Simulation:
         now, LBM coupling later). Its work enters the energy balance.
     time : float
         Simulated time, s.
+    contact_duration, contact_duration_central : float
+        Worst-case (rotation included) and central contact durations, s.
+    dt, dt_critical : float
+        Time step and the stable limit enforced, s.
     stats : dict
         ``steps``, ``particle_steps``, ``node_evals`` (contact-node evaluations),
         ``rebuilds``, ``wall_seconds`` (time spent stepping).
     """
 
     def __init__(self, shapes, material, container, *, gravity=(0.0, 0.0, -9.81), dt=None,
-                 dt_fraction=0.05, threads=None, bed_height=None, skin=None, cap_fraction=0.02,
+                 dt_fraction=0.05, worst_fraction=0.1, threads=None, bed_height=None, skin=None, cap_fraction=0.02,
                  check_interval=200, allow_unstable_dt=False, progress=True):
         if isinstance(shapes, _b._Shape):
             shapes = [shapes]
@@ -138,6 +154,10 @@ class Simulation:
         # effective mass for the time step (pairs of the lightest body, rotation included)
         mrot = np.array([rho * s.rotational_mass() for s in self.shapes])
         m_eff = 0.5 * float(np.min(np.minimum(self._shape_mass, mrot)))
+        m_cen = 0.5 * float(np.min(self._shape_mass))
+        if not (0 < dt_fraction and 0 < worst_fraction <= 0.2):
+            raise ParameterError(f"dt_fraction={dt_fraction} and worst_fraction={worst_fraction} must be "
+                                 "positive, worst_fraction at most the stable 0.2")
         r_min = float(np.min(st[1]))
         self._law = LAW_LINEAR if material.law == "linear" else LAW_HERTZ
         P = np.zeros(N_PARAMS)
@@ -148,7 +168,8 @@ class Simulation:
             self.youngs_modulus = None
             t_c = math.pi * math.sqrt(m_eff / kn)
             self.contact_duration = t_c
-            dt_default = dt_fraction * t_c
+            self.contact_duration_central = math.pi * math.sqrt(m_cen / kn)
+            dt_default = min(dt_fraction * self.contact_duration_central, worst_fraction * t_c)
             self.dt_critical = 0.2 * t_c
             P[P_KN] = kn
             P[P_KTR] = material.tangential_ratio
@@ -165,8 +186,9 @@ class Simulation:
             from ..references import rayleigh_time
             t_r = rayleigh_time(r_min, rho, G, material.poisson)
             self.contact_duration = t_c
+            self.contact_duration_central = 2.87 * (m_cen**2 / (R_star * Es**2 * v_ref)) ** 0.2
             self.rayleigh_time = t_r
-            dt_default = min(dt_fraction * t_c, 0.2 * t_r)
+            dt_default = min(dt_fraction * self.contact_duration_central, worst_fraction * t_c, 0.2 * t_r)
             self.dt_critical = min(0.2 * t_c, t_r)
             # tangent stiffness at the design overlap, for reports
             self.stiffness = 2 * Es * math.sqrt(0.25 * dmax * _b.DEFAULT_OVERLAP_FRACTION * dmax)
