@@ -1,19 +1,25 @@
-"""Level-set DEM speed: 300 library sand grains poured in groups until at rest.
+"""Level-set DEM speed: 300 library sand grains poured until at rest.
 
 The library is built like the workflow does: synthetic ``sand-250`` scan truth
 (``data_synth.make_case``) -> ``lbdem.segment.seg_from_labels`` ->
 ``lbdem.grains.build_library(nodes=500)`` (cached in ``--library``).  Grains
-(2650 kg/m^3, drawn cyclically from the library) are poured in groups of 10 (the
-scene default: drop height 1 mean diameter above the bed, next group when the last
-is slower than 0.1 sqrt(g d) or after 0.5 s) into a laterally periodic 8 d x 8 d box
-with a floor, with the default Hertz stiffness for the estimated bed height, and
-``dt = --dt-fraction`` contact durations (the engine default is 0.05; the stable
-limit it enforces is 0.2).  Prints one JSON line: wall time, simulated time, stop
-reason, steps, particle-steps/s, node evaluations/s (nodes of every tested pair,
-resolved directly or by a cluster bound), stiffness, dt, settled overlap.
+(2650 kg/m^3, drawn cyclically from the library) are poured into a laterally
+periodic 8 d x 8 d box with a floor, with the default Hertz stiffness for the
+estimated bed height and the engine's default time step (``--dt-fraction`` overrides
+it as a fraction of the worst-case contact duration).  Insertion ``--mode``:
 
-Usage: ``python benchmarks/dem_sand_speed.py [--dt-fraction 0.1] [--t-max 10]``.
-All quantities SI.
+* ``rain`` (default; as the 1,000-sphere benchmark): all grains at once on a loose
+  random lattice whose lowest layer starts 5 d above the floor;
+* ``groups``: the scene default (groups of 10, drop height 1 mean diameter above the
+  bed, next group when the last is slower than 0.1 sqrt(g d) or after 0.5 s).
+
+Prints one JSON line: wall time, simulated time, stop reason, steps, particle-steps/s,
+node evaluations/s (nodes of every tested pair, resolved directly or by a cluster
+bound), stiffness, dt, settled overlap, and the bed's porosity (voxelised at d/16,
+``lbdem.pack.bed_profiles``: mean over the bed height, central region).
+
+Usage: ``python benchmarks/dem_sand_speed.py [--mode rain|groups] [--threads 1]
+[--dt-fraction F] [--t-max 10]``.  All quantities SI.
 """
 from __future__ import annotations
 
@@ -42,9 +48,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--library", default="/tmp/lbdem_dem_bench_sandlib.h5", help="library.h5 (built if missing)")
     ap.add_argument("--count", type=int, default=300, help="grains")
-    ap.add_argument("--mode", default="groups", help="insertion mode (groups or rain)")
+    ap.add_argument("--mode", default="rain", help="insertion mode (rain or groups)")
     ap.add_argument("--dt-fraction", type=float, default=None,
-                    help="time step in contact durations (default: the engine default, 0.05)")
+                    help="time step in worst-case contact durations (default: the engine default)")
     ap.add_argument("--t-max", type=float, default=10.0, help="simulated time limit, s")
     ap.add_argument("--threads", type=int, default=1, help="numba threads")
     ap.add_argument("--seed", type=int, default=4)
@@ -73,10 +79,15 @@ def main(argv=None):
     out = {"grains": int(len(p.position)), "mean_nodes": float(np.mean([len(g["nodes"]) for g in src.shapes])),
            "d_mean_m": d, "density": src.density, "mode": args.mode, "wall_s": wall,
            "sim_time_s": p.time, "stop": s["stop_reason"], "steps": s["steps"], "dt_s": s["dt"],
-           "contact_duration_s": s["contact_duration_s"], "stiffness": s["stiffness_text"],
+           "contact_duration_s": s["contact_duration_s"], "dt_over_tc": s["dt"] / s["contact_duration_s"], "stiffness": s["stiffness_text"],
            "particle_steps_per_s": st["particle_steps"] / st["wall_seconds"],
            "node_evals_per_s": st["node_evals"] / st["wall_seconds"], "groups": s["groups"],
            "overlap_over_d": s["final_max_overlap_over_d"], "contacts": s["final_contacts"]}
+    from lbdem.pack import bed_profiles, voxelise
+    pr = bed_profiles(voxelise(p, d / 16), p)
+    out.update(threads=args.threads, mean_porosity=float(pr.attrs["mean_porosity"]),
+               central_porosity=float(pr.attrs["central_porosity"]),
+               bed_height_over_d=float(pr.attrs["bed_height"]) / d)
     print(json.dumps(out, default=float), flush=True)
     return 0
 
