@@ -3,7 +3,7 @@
 seed: 0
 density: 2650.0              # kg/m^3 of library grains (library.h5 has no density; quartz sand); a YAML spec's own density wins
 gravity: 9.81                # m/s^2, along -z
-dt: null                     # s; null = the engine's stable default (fraction of the contact duration)
+dt: null                     # s; null = min(0.05 central, 0.1 worst-lever contact duration) (lbdem.dem.simulation)
 threads: auto                # numba threads of the DEM: a number, or auto (1 below 20000 grains, else all)
 material:
   law: hertz                 # hertz | linear
