@@ -8,7 +8,7 @@ import pytest
 from lbdem.cli import main
 from lbdem.errors import InputError, ParameterError, StabilityError
 from lbdem.io import as_dataarray, write_netcdf
-from lbdem.lbm import Solver, permeability
+from lbdem.lbm import Solver, kernels, permeability
 
 
 def duct_image(L0, a, frame):
@@ -112,13 +112,36 @@ def test_axis_choice_is_a_rotation():
     assert ks[1] == pytest.approx(ks[0], rel=1e-9) and ks[2] == pytest.approx(ks[0], rel=1e-9)
 
 
+def _layout_bytes(s, itemsize):
+    """Bytes per update recounted from the index table: a vector's direction is a run
+    when its V indices are consecutive (then only the run table entry is read)."""
+    V, N = kernels.V, s.n_fluid
+    idx = s.idx.astype(np.int64)
+    nfull, nvec = N // V, -(-N // V)
+    blocks = idx[:, :nfull * V].reshape(18, nfull, V)
+    runs = int((np.diff(blocks, axis=2) == 1).all(axis=2).sum())
+    broken = 18 * nvec - runs
+    ib = s.idx.itemsize
+    return 38 * itemsize + 0.5 * (18 * nvec * ib + broken * V * ib) / N
+
+
 def test_layout_bytes():
     pore = duct_image(8, 8, 1)
     s64 = Solver(pore, boundary="periodic", precision="float64")
     s32 = Solver(pore, boundary="periodic", precision="float32")
     assert s64.n_fluid == 8 * 64
-    assert s64.bytes_per_update == 38 * 8 + 9 * 4
-    assert s32.bytes_per_update == 38 * 4 + 9 * 4
+    # 19 values read + written per update; on odd steps the run table and the index
+    # entries of the broken runs (an 8-voxel duct: V = 32 nodes span 4 rows, most runs break)
+    assert s64.bytes_per_update == pytest.approx(_layout_bytes(s64, 8), rel=1e-12)
+    assert s32.bytes_per_update == pytest.approx(_layout_bytes(s32, 4), rel=1e-12)
+    assert 38 * 8 < s64.bytes_per_update <= 38 * 8 + 9 * 4 + 18 * 4 / kernels.V
+    # a channel along the fastest axis: runs hold except at the periodic wrap, so the
+    # odd step reads almost no index data
+    chan = np.ones((4, 6, 128), bool)
+    chan[:, 0, :] = False
+    sc = Solver(chan, boundary="periodic", precision="float64")
+    assert sc.bytes_per_update == pytest.approx(_layout_bytes(sc, 8), rel=1e-12)
+    assert sc.bytes_per_update < 38 * 8 + 8
     assert s64.nbytes / s64.n_fluid < 450
     s64.step(3)
     assert s64.velocity().shape == (3,) + pore.shape

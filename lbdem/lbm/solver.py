@@ -144,9 +144,12 @@ class Solver:
     bytes_per_update : float
         Bytes the layout moves per fluid-node update, averaged over an even and
         an odd step: distributions read and written (2 x 19 x itemsize) on both
-        steps, plus the 18 indices (4 or 8 bytes) read on the odd step, i.e.
-        ``38 s + 9 i`` (340 B for float64/int32, 188 B for float32/int32); the
-        per-vector run masks (4 bytes per V = 16 nodes) are not counted.
+        steps, plus, on the odd step, the run table (18 entries per vector of
+        ``kernels.V`` nodes) and the index-table entries of the directions whose
+        run breaks (read only there), i.e. ``38 s + (18 i / V + 18 i b) / 2`` with
+        ``b`` the fraction of (vector, direction) pairs that are gathered
+        (``i`` = 4 or 8 bytes per index; ~309 B for float64 on a 128^3 box,
+        ~339 B on a sphere pack where nearly every run breaks).
     nbytes : int
         Bytes of all solver arrays (distributions, index table, node positions, run
         masks).
@@ -267,13 +270,16 @@ class Solver:
         self.f = np.empty(19 * N, dt)
         self.reset()
         itemsize = np.dtype(dt).itemsize
-        self.bytes_per_update = 38 * itemsize + 9 * np.dtype(ityp).itemsize
         self.nbytes = int(self.f.nbytes + self.idx.nbytes + self.pos.nbytes + self.layer_start.nbytes)
         self.removed_nodes = removed
         self._masks = {}
         for n0, n1, _ in self._ranges():
             self._run_masks(n0, n1)
         self.nbytes += sum(m.nbytes for m in self._masks.values())
+        # odd step: the run table, plus the index entries of the broken runs
+        ib = np.dtype(ityp).itemsize
+        odd = sum(m.nbytes + int(np.count_nonzero(m < 0)) * kernels.V * ib for m in self._masks.values())
+        self.bytes_per_update = 38 * itemsize + 0.5 * odd / N
         self._compile()
 
     def _compile(self):
@@ -309,7 +315,7 @@ class Solver:
         key = (n0, n1)
         m = self._masks.get(key)
         if m is None:
-            m = self._masks[key] = kernels.run_masks(self.idx, n0, n1)
+            m = self._masks[key] = kernels.run_starts(self.idx, n0, n1)
         return m
 
     def step(self, n=1):
