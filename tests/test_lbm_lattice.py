@@ -18,7 +18,7 @@ def test_generated_collision_is_up_to_date():
     """kernels.py holds exactly what method.collision_source generates."""
     p = method.kernels_path()
     text = p.read_text()
-    assert text.count(method.BEGIN) == 4  # even: vectors + tail; odd: all-run vectors + others
+    assert text.count(method.BEGIN) == 5  # even: vectors + tail; odd: all-run vectors, others, tail
     assert method.expand_template(text) == text
 
 

@@ -117,12 +117,13 @@ def _layout_bytes(s, itemsize):
     when its V indices are consecutive (then only the run table entry is read)."""
     V, N = kernels.V, s.n_fluid
     idx = s.idx.astype(np.int64)
-    nfull, nvec = N // V, -(-N // V)
+    nfull = N // V
     blocks = idx[:, :nfull * V].reshape(18, nfull, V)
     runs = int((np.diff(blocks, axis=2) == 1).all(axis=2).sum())
-    broken = 18 * nvec - runs
+    broken = 18 * nfull - runs
     ib = s.idx.itemsize
-    return 38 * itemsize + 0.5 * (18 * nvec * ib + broken * V * ib) / N
+    # run table of the full vectors, broken runs' indices, and the tail's own indices
+    return 38 * itemsize + 0.5 * (18 * nfull * ib + broken * V * ib + (N - nfull * V) * 18 * ib) / N
 
 
 def test_layout_bytes():

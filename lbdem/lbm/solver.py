@@ -144,12 +144,12 @@ class Solver:
     bytes_per_update : float
         Bytes the layout moves per fluid-node update, averaged over an even and
         an odd step: distributions read and written (2 x 19 x itemsize) on both
-        steps, plus, on the odd step, the run table (18 entries per vector of
-        ``kernels.V`` nodes) and the index-table entries of the directions whose
-        run breaks (read only there), i.e. ``38 s + (18 i / V + 18 i b) / 2`` with
+        steps, plus, on the odd step, the run table of ``kernels.run_starts``
+        (18 entries per vector of ``kernels.V`` nodes, and the V indices of each
+        direction whose run breaks), i.e. ``38 s + (18 i / V + 18 i b) / 2`` with
         ``b`` the fraction of (vector, direction) pairs that are gathered
-        (``i`` = 4 or 8 bytes per index; ~309 B for float64 on a 128^3 box,
-        ~339 B on a sphere pack where nearly every run breaks).
+        (``i`` = 4 or 8 bytes per index; ~310 B for float64 on a 128^3 box,
+        ~341 B on a sphere pack where nearly every run breaks).
     nbytes : int
         Bytes of all solver arrays (distributions, index table, node positions, run
         masks).
@@ -276,9 +276,13 @@ class Solver:
         for n0, n1, _ in self._ranges():
             self._run_masks(n0, n1)
         self.nbytes += sum(m.nbytes for m in self._masks.values())
-        # odd step: the run table, plus the index entries of the broken runs
+        # odd step: the run table (with the indices of the broken runs, or those
+        # read from idx), plus 18 indices per node of each range's last (n1 - n0) % V nodes
         ib = np.dtype(ityp).itemsize
-        odd = sum(m.nbytes + int(np.count_nonzero(m < 0)) * kernels.V * ib for m in self._masks.values())
+        odd = 0
+        for n0, n1, _ in self._ranges():
+            tab = self._masks[(n0, n1)]  # entries -1: V indices read from idx
+            odd += tab.nbytes + (int(np.count_nonzero(tab == -1)) * kernels.V + (n1 - n0) % kernels.V * 18) * ib
         self.bytes_per_update = 38 * itemsize + 0.5 * odd / N
         self._compile()
 
