@@ -827,12 +827,13 @@ def aa_odd(f, idx, tab, N, n0, n1, cst):
 
 
 @njit(cache=True)
-def run_starts(idx, n0, n1):
+def run_starts(idx, n0, n1, gather=0):
     """Run table of :func:`aa_odd` for nodes [n0, n1) (see there), in the dtype of
     ``idx``: ``18 nv`` entries (``nv = (n1 - n0) // V`` full vectors), then, unless
     more than half of the runs break (then their entries are -1 and the odd step
     gathers through ``idx``), V indices for each (vector, direction) whose run
-    breaks, in the order the odd step reads them."""
+    breaks, in the order the odd step reads them.  ``gather``: 0 chooses as said,
+    1 forces the copied indices, 2 forces gathers through ``idx`` (for tests)."""
     nv = (n1 - n0) // V
     isrun = np.zeros(nv * 18, np.bool_)
     nbroken = 0
@@ -848,7 +849,7 @@ def run_starts(idx, n0, n1):
             isrun[v * 18 + q] = ok
             if not ok:
                 nbroken += 1
-    if nbroken > 9 * nv:  # most runs break (sphere packs): gather through idx
+    if gather == 2 or (gather == 0 and nbroken > 9 * nv):  # most runs break (packs): use idx
         out = np.empty(max(18 * nv, 1), idx.dtype)
         for v in range(nv):
             lo = n0 + v * V
