@@ -30,9 +30,16 @@ Layout ("fluid-only AA pattern")
   loads and stop the vectorizer.
 * The vectorizer is told to use 512-bit vectors (:func:`_wide_vectors`): LLVM's
   default for AVX-512 CPUs of this class is 256-bit.
-* The odd step reads the index table only where a direction's run breaks
-  (:func:`run_starts`); a box streams ~1 B of index data per update instead of
-  72 B, so the odd step moves nearly the same bytes as the even one.
+* The odd step does not read the 18 rows of ``idx`` for a direction whose V
+  indices are a run (consecutive): the run table of :func:`run_starts` gives its
+  start.  Where runs are the rule (boxes, channels) the table also holds the V
+  indices of the few broken runs, contiguously, so that the odd step streams
+  one small table (a 128^3 box: ~12 B per node instead of 72 B of int32
+  indices); where most runs break (sphere packs) it gathers through ``idx``.
+* Measured effect (2 threads, quiet machine, 128^3, same process, against the
+  kernels before these changes): box float64 78 -> 107-112 MLUPS, float32
+  108 -> 171-192; pack float64 71 -> 97-107, float32 119 -> 147-161
+  (benchmarks/results/lbm_throughput.md).
 """
 
 from __future__ import annotations
