@@ -11,11 +11,15 @@ What it measures (issue 3, Performance), all in the same run:
 1. Memory bandwidth, STREAM-like (``stream.py``: copy with ordinary stores, memcpy,
    in-place update, triad), by the driver before and after everything, and again
    inside each lbdem case's process right before and after its timed steps.  Bytes =
-   read + write, write-allocate not counted.  A case's roofline bandwidth is the best
-   figure any loop reached in its process (the larger of before/after: a lower one
-   would flatter the kernel); for in-place (AA) streaming that is the in-place update
-   loop, which has the same access pattern (no write-allocate).  The fraction of the
-   ordinary-store copy is reported beside it.
+   read + write, write-allocate not counted.  Two rooflines per case, each from the
+   larger of its before/after figures (a lower one would flatter the kernel):
+
+   * the issue's: the STREAM-like copy (ordinary stores, STREAM's byte count) - the
+     target ">= 50 % of the roofline" is checked against it;
+   * a stricter ceiling: the best figure any loop reached in the process; for in-place
+     (AA) streaming that is the in-place update loop, which has the AA pattern's own
+     access (no write-allocate) and reaches ~2.3x the copy on this machine.  Its
+     fraction is reported with the same 50 % as a goal.
 2. lbdem ``Solver`` (TRT, tau = 1, periodic, Guo body force 1e-6) in float64 and
    float32 on
    * ``box``:  a 128^3 periodic box, 99.9 % fluid (one centred sphere, c = 0.001);
@@ -36,7 +40,8 @@ What it measures (issue 3, Performance), all in the same run:
    N^3 cells.
 
 Targets checked (PASS/FAIL): lbdem full step >= lbmpy full step (goal: >= lbmpy
-kernel); >= 50 % of the roofline; pack time per step <= 1.2 x porosity x box time
+kernel); >= 50 % of the STREAM-copy roofline (goal: >= 50 % of the in-place update
+ceiling); pack time per step <= 1.2 x porosity x box time
 per step; float64 pack storage <= 450 bytes per fluid voxel.  The table (with date,
 CPU, nproc, threads, commit and load average) goes to ``--out``.
 """
@@ -258,6 +263,10 @@ def _pf(ok):
     return "n/a" if ok is None else ("PASS" if ok else "FAIL")
 
 
+def _goal(ok):
+    return "n/a" if ok is None else ("goal met" if ok else "goal not met")
+
+
 def _f(x, fmt="{:.1f}"):
     return "n/a" if x is None else fmt.format(x)
 
@@ -286,15 +295,15 @@ def build_report(meta, bw, cases, peer):
                  f"{b['memcpy_Bps'] / 1e9:.2f} | {b['update_Bps'] / 1e9:.2f} | {b.get('triad_Bps', 0) / 1e9:.2f} |")
     L.append("")
     L.append("These are measured by the driver before and after all runs (machine state). Each lbdem case "
-             "measures them again in its own process right before and after its timed steps; its roofline "
-             "bandwidth is the best figure any loop reached there ('best GB/s', in practice the in-place update, "
-             "which is the access pattern of in-place AA streaming: no write-allocate), and the fraction of the "
-             "ordinary-store copy is shown beside it.")
+             "measures them again in its own process right before and after its timed steps. The roofline "
+             "(the issue's) is its STREAM-like copy ('copy GB/s'); the stricter ceiling is the best figure any "
+             "loop reached there ('best GB/s', in practice the in-place update, which is the access pattern of "
+             "in-place AA streaming: no write-allocate).")
     L.append("")
     L.append("## lbdem Solver (TRT, tau = 1, periodic, Guo body force)")
     L.append("")
     L.append("| case | precision | porosity | fluid nodes | setup s | ms/step | MLUPS | MLUPS per round | bytes/update | "
-             "CPU share | copy GB/s (same process) | best GB/s (same process) | roofline MLUPS | roofline fraction | fraction of copy | nbytes/fluid B | tracemalloc peak/fluid B | "
+             "CPU share | copy GB/s (same process) | best GB/s (same process) | ceiling MLUPS (best GB/s) | fraction of ceiling | fraction of copy roofline | nbytes/fluid B | tracemalloc peak/fluid B | "
              "peak RSS delta/fluid B |")
     L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     summ = {}
@@ -355,17 +364,27 @@ def build_report(meta, bw, cases, peer):
             L.append(f"| box {prec}: lbdem full step vs lbmpy {label} (MLUPS) | {m:.1f} | {_f(ref)} | "
                      f"{_f(ratio, '{:.2f}')} | >= {target:.2f} | {res} |")
             summ[f"box_{prec}_vs_lbmpy_{what}"] = ratio
-        L.append(f"| box {prec}: fraction of roofline ({box['bytes_per_update']:.0f} B/update, "
+        L.append(f"| box {prec}: fraction of the STREAM-copy roofline ({box['bytes_per_update']:.0f} B/update, "
+                 f"{box['copy_Bps'] / 1e9:.1f} GB/s) | {m:.1f} MLUPS | {box['copy_Bps'] / box['bytes_per_update'] * 1e-6:.1f} MLUPS | "
+                 f"{box['copy_frac']:.2f} | >= 0.50 | {_pf(box['copy_frac'] >= 0.5)} |")
+        L.append(f"| box {prec}: fraction of the in-place update ceiling (stricter; "
                  f"{box['best_Bps'] / 1e9:.1f} GB/s) | {m:.1f} MLUPS | {box['roof_mlups']:.1f} MLUPS | "
-                 f"{box['roof_frac']:.2f} | >= 0.50 | {_pf(box['roof_frac'] >= 0.5)} |")
+                 f"{box['roof_frac']:.2f} | >= 0.50 | {_goal(box['roof_frac'] >= 0.5)} |")
+        summ[f"box_{prec}_copy_roofline"] = box["copy_frac"]
         summ[f"box_{prec}_roofline"] = box["roof_frac"]
         summ[f"box_{prec}_mlups"] = m
         if pack and "error" not in pack:
             lim = 1.2 * pack["porosity"] * box["s_per_step"]
             L.append(f"| pack {prec}: time per step vs 1.2 x porosity x box (ms) | {pack['s_per_step'] * 1e3:.2f} | "
                      f"{lim * 1e3:.2f} | {pack['s_per_step'] / lim:.2f} | <= 1.00 | {_pf(pack['s_per_step'] <= lim)} |")
-            L.append(f"| pack {prec}: fraction of roofline | {pack['mlups']:.1f} MLUPS | {pack['roof_mlups']:.1f} MLUPS | "
-                     f"{pack['roof_frac']:.2f} | >= 0.50 | {_pf(pack['roof_frac'] >= 0.5)} |")
+            L.append(f"| pack {prec}: fraction of the STREAM-copy roofline | {pack['mlups']:.1f} MLUPS | "
+                     f"{pack['copy_Bps'] / pack['bytes_per_update'] * 1e-6:.1f} MLUPS | "
+                     f"{pack['copy_frac']:.2f} | >= 0.50 | {_pf(pack['copy_frac'] >= 0.5)} |")
+            L.append(f"| pack {prec}: fraction of the in-place update ceiling (stricter) | {pack['mlups']:.1f} MLUPS | "
+                     f"{pack['roof_mlups']:.1f} MLUPS | {pack['roof_frac']:.2f} | >= 0.50 | "
+                     f"{_goal(pack['roof_frac'] >= 0.5)} |")
+            summ[f"pack_{prec}_copy_roofline"] = pack["copy_frac"]
+            summ[f"pack_{prec}_roofline"] = pack["roof_frac"]
             summ[f"pack_{prec}_time_ratio"] = pack["s_per_step"] / lim
             summ[f"pack_{prec}_mlups"] = pack["mlups"]
             if prec == "float64":
@@ -379,8 +398,10 @@ def build_report(meta, bw, cases, peer):
                 summ["pack_float64_peak_rss_per_fluid"] = rss
     L.append("")
     L.append("Notes: MLUPS = fluid nodes x steps / wall time of whole `step(n)` calls. Roofline fraction = "
-             "MLUPS x bytes_per_update (the solver's own count for its layout) / best bandwidth measured in the "
-             "same process (copy, non-temporal memcpy or in-place update; write-allocate traffic not counted). "
+             "MLUPS x bytes_per_update (the solver's own count for its layout) / bandwidth measured in the "
+             "same process: the STREAM-like copy (the issue's roofline; ordinary stores, STREAM's byte count), and "
+             "the stricter ceiling = the best of copy, non-temporal memcpy and in-place update (write-allocate "
+             "traffic not counted; for in-place AA streaming the update loop, ~2.3x the copy here). "
              "lbmpy's fraction uses the ordinary-store copy measured around its run (A-B layout, ordinary stores). "
              "Timings on a shared 2-core machine move with the other jobs' load; ratios are from the same run. "
              "'CPU share' = CPU time of the case's process during its timed steps / (wall time x threads): "

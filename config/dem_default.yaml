@@ -4,7 +4,7 @@ seed: 0
 density: 2650.0              # kg/m^3 of library grains (library.h5 has no density; quartz sand); a YAML spec's own density wins
 gravity: 9.81                # m/s^2, along -z
 dt: null                     # s; null = min(0.05 central, 0.1 worst-lever contact duration) (lbdem.dem.simulation)
-threads: auto                # numba threads of the DEM: a number, or auto (1 below 20000 grains, else all)
+threads: auto                # numba threads of the DEM: a number, or auto (all from 20000 grains or 50000 level-set nodes, else 1)
 material:
   law: hertz                 # hertz | linear
   youngs_modulus: null       # Pa; null = engine default (settled-bed overlap < 0.5 % of d)

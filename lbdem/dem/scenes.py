@@ -60,12 +60,17 @@ __all__ = ["DEFAULTS", "SCENES", "Scene", "StopCriterion", "fluid", "merge_confi
            "quat_to_matrix", "register_scene", "run_scene", "vacuum"]
 
 #: Defaults of every setting (mirrored, with comments, in config/dem_default.yaml). SI units.
+#: ``threads: auto`` uses every numba thread once the grains in the scene carry this many
+#: level-set surface nodes in all (e.g. 100 grains of 500 nodes), or from 20000 grains
+AUTO_THREADS_NODES = 50000
+
 DEFAULTS = {
     "seed": 0,
     "density": 2650.0,               # kg/m^3, grains of a library source (library.h5 stores none)
     "gravity": 9.81,                 # m/s^2, along -z
     "dt": None,                      # s; None = the engine's stable default
-    "threads": "auto",               # numba threads of the DEM: int, or auto (1 below 20000 grains, else all)
+    "threads": "auto",               # numba threads of the DEM: int, or auto (all from 20000 grains or
+                                     # AUTO_THREADS_NODES level-set surface nodes, else 1)
     "material": {
         "law": "hertz",              # hertz | linear
         "youngs_modulus": None,      # Pa; None = engine default (settled overlap < 0.5 % d)
@@ -422,6 +427,7 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
         import numba
 
         all_threads = int(numba.config.NUMBA_NUM_THREADS)
+        node_counts = np.diff(sim.shape_table[7])  # surface nodes per shape (0 for spheres)
     dt = float(sim.dt)
     vols = source.volumes()
     masses_shape = source.density * vols
@@ -465,8 +471,14 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
             present = ins.shape_ids[:n_in]
             sids, pos, quat = ins.next_group(float(sim.time), np.asarray(sim.positions).reshape(-1, 3), present)
             sim.add(sids, pos, quaternions=quat)
-            if auto_threads:  # threads cost more than they save on small beds (see benchmarks/results/dem.md)
-                sim.threads = 1 if len(sim.positions) < 20000 else all_threads
+            if auto_threads:
+                # threads cost more than they save on small beds of spheres, but pay on level-set
+                # beds (300 sand grains x 500 nodes: 2 threads 1.40x faster on an idle 2-core
+                # machine; benchmarks/results/dem.md); Simulation still falls back to one
+                # thread while the machine is oversubscribed
+                n_now = len(sim.positions)
+                nodes_now = int(node_counts[ins.shape_ids[:n_now]].sum())
+                sim.threads = all_threads if (n_now >= 20000 or nodes_now >= AUTO_THREADS_NODES) else 1
             if ins.mode == "as_segmented":
                 n_sep.append(_separate(sim, ins, masses_shape, g, cfg, d_mean))
         if out_int > 0 and sim.time >= next_frame - 1e-12:

@@ -65,8 +65,13 @@ def _wide_vectors(typingctx):
 
     def codegen(context, builder, signature, args):
         # llvmlite's FunctionAttributes only accepts its known flags; this string
-        # attribute is written verbatim into the function's IR
-        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        # attribute is written verbatim into the function's IR.  Should a future
+        # llvmlite store attributes differently, the hint is dropped (slower code,
+        # same results) rather than failing the compilation.
+        try:
+            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        except Exception:  # pragma: no cover - depends on the llvmlite version
+            pass
         return context.get_dummy_value()
 
     return sig, codegen
