@@ -76,8 +76,8 @@ class Simulation:
     container : Container
     gravity : (gx, gy, gz), m/s^2
     dt : float, optional
-        Time step, s. None: ``dt_fraction`` of the contact duration. A value above
-        :attr:`dt_critical` raises ParameterError.
+        Time step, s. None: ``min(dt_fraction * t_c,central, worst_fraction * t_c)``
+        (module docs). A value above :attr:`dt_critical` raises ParameterError.
     dt_fraction : float
         Default time step as a fraction of the central contact duration
         (:attr:`contact_duration_central`).
