@@ -220,3 +220,20 @@ def test_library_grain_voxelises_back_onto_its_segmented_voxels(tmp_path):
     back = read_packing(tmp_path / "p.h5")
     assert back.shapes[0]["library"] == str(tmp_path / "lib.h5") and back.shapes[0]["grain_id"] == 7
     assert np.array_equal(~voxelise(back, h)["pore"].values, solid)
+
+
+def test_auto_threads_follow_the_level_set_node_count(tmp_path, monkeypatch):
+    """threads: auto = one thread for small level-set beds, every thread from AUTO_THREADS_NODES."""
+    import numba
+
+    from lbdem.dem import scenes as S
+    from lbdem.pack import pack
+
+    _ellipsoid_library(tmp_path / "lib.h5", (2e-3, 2e-3, 2e-3), (1.0, 0.0, 0.0, 0.0))
+    src = read_source(tmp_path / "lib.h5", density=2650.0, count=3)
+    cfg = {"container": {"kind": "box", "size": [4e-3, 4e-3]}, "insertion": {"mode": "rain"},
+           "output": {"interval": 0.0}, "stop": {"t_max": 2e-3}}
+    assert pack(src, "vacuum", cfg, seed=1, progress=False).settings["threads_used"] == 1
+    monkeypatch.setattr(S, "AUTO_THREADS_NODES", 3 * 400)
+    p = pack(src, "vacuum", cfg, seed=1, progress=False)
+    assert p.settings["threads_used"] == int(numba.config.NUMBA_NUM_THREADS)

@@ -528,6 +528,7 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True):
         "final_contacts": int(getattr(sim, "contact_count", 0)),
         "pair_list_size": int(len(getattr(sim, "_pj", ()))),
         "threads": cfg["threads"],
+        "threads_used": sim.threads,  # what `auto` chose at the last insertion (None: numba's setting)
         "final_max_overlap_over_d": float(sim.max_overlap()) / d_mean,
         "wall_time_run_s": wall,
         "particle_steps": int(steps * n),
