@@ -210,45 +210,28 @@ def expand_template(text):
     collision code (constant loads),
     indented like the marker, wrapped in BEGIN/END markers; existing generated
     blocks are regenerated. Returns the new text."""
+    # marker or existing block -> (begin marker, generator)
+    kinds = {"# @collide": (BEGIN, collision_source), BEGIN: (BEGIN, collision_source),
+             "# @constants": (CBEGIN, constants_source), CBEGIN: (CBEGIN, constants_source)}
     out = []
     lines = text.splitlines()
     k = 0
     while k < len(lines):
         line = lines[k]
         stripped = line.strip()
-        if stripped == BEGIN:
-            indent = len(line) - len(line.lstrip())
-            while lines[k].strip() != END:
-                k += 1
-            k += 1
-            out.append(" " * indent + BEGIN)
-            out.extend(collision_source(indent))
-            out.append(" " * indent + END)
-            continue
-        if stripped == CBEGIN:
-            indent = len(line) - len(line.lstrip())
-            while lines[k].strip() != END:
-                k += 1
-            k += 1
-            out.append(" " * indent + CBEGIN)
-            out.extend(constants_source(indent))
-            out.append(" " * indent + END)
-            continue
-        if stripped == "# @constants":
-            indent = len(line) - len(line.lstrip())
-            out.append(" " * indent + CBEGIN)
-            out.extend(constants_source(indent))
-            out.append(" " * indent + END)
-            k += 1
-            continue
-        if stripped == "# @collide":
-            indent = len(line) - len(line.lstrip())
-            out.append(" " * indent + BEGIN)
-            out.extend(collision_source(indent))
-            out.append(" " * indent + END)
-        else:
+        if stripped not in kinds:
             out.append(line)
+            k += 1
+            continue
+        if stripped in (BEGIN, CBEGIN):  # skip the old block
+            while lines[k].strip() != END:
+                k += 1
         k += 1
+        begin, source = kinds[stripped]
+        indent = len(line) - len(line.lstrip())
+        out.append(" " * indent + begin)
+        out.extend(source(indent))
+        out.append(" " * indent + END)
     return "\n".join(out) + "\n"
 
 
