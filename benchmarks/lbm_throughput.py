@@ -267,6 +267,21 @@ def _goal(ok):
     return "n/a" if ok is None else ("goal met" if ok else "goal not met")
 
 
+def _roofline_rows(L, summ, name, prec, c):
+    """The two roofline rows of one case: the issue's STREAM-copy roofline (target) and
+    the stricter in-place update ceiling (goal)."""
+    bpu = c["bytes_per_update"]
+    copy_mlups = c["copy_Bps"] / bpu * 1e-6
+    L.append(f"| {name} {prec}: fraction of the STREAM-copy roofline ({bpu:.0f} B/update, "
+             f"{c['copy_Bps'] / 1e9:.1f} GB/s) | {c['mlups']:.1f} MLUPS | {copy_mlups:.1f} MLUPS | "
+             f"{c['copy_frac']:.2f} | >= 0.50 | {_pf(c['copy_frac'] >= 0.5)} |")
+    L.append(f"| {name} {prec}: fraction of the in-place update ceiling (stricter; "
+             f"{c['best_Bps'] / 1e9:.1f} GB/s) | {c['mlups']:.1f} MLUPS | {c['roof_mlups']:.1f} MLUPS | "
+             f"{c['roof_frac']:.2f} | >= 0.50 | {_goal(c['roof_frac'] >= 0.5)} |")
+    summ[f"{name}_{prec}_copy_roofline"] = c["copy_frac"]
+    summ[f"{name}_{prec}_roofline"] = c["roof_frac"]
+
+
 def _f(x, fmt="{:.1f}"):
     return "n/a" if x is None else fmt.format(x)
 
@@ -360,31 +375,17 @@ def build_report(meta, bw, cases, peer):
             ref = peer_mlups(what, prec)
             ratio = m / ref if ref else None
             ok = None if ratio is None else ratio >= target
-            res = _pf(ok) if not is_goal else ("goal met" if ok else ("goal not met" if ok is not None else "n/a"))
+            res = _goal(ok) if is_goal else _pf(ok)
             L.append(f"| box {prec}: lbdem full step vs lbmpy {label} (MLUPS) | {m:.1f} | {_f(ref)} | "
                      f"{_f(ratio, '{:.2f}')} | >= {target:.2f} | {res} |")
             summ[f"box_{prec}_vs_lbmpy_{what}"] = ratio
-        L.append(f"| box {prec}: fraction of the STREAM-copy roofline ({box['bytes_per_update']:.0f} B/update, "
-                 f"{box['copy_Bps'] / 1e9:.1f} GB/s) | {m:.1f} MLUPS | {box['copy_Bps'] / box['bytes_per_update'] * 1e-6:.1f} MLUPS | "
-                 f"{box['copy_frac']:.2f} | >= 0.50 | {_pf(box['copy_frac'] >= 0.5)} |")
-        L.append(f"| box {prec}: fraction of the in-place update ceiling (stricter; "
-                 f"{box['best_Bps'] / 1e9:.1f} GB/s) | {m:.1f} MLUPS | {box['roof_mlups']:.1f} MLUPS | "
-                 f"{box['roof_frac']:.2f} | >= 0.50 | {_goal(box['roof_frac'] >= 0.5)} |")
-        summ[f"box_{prec}_copy_roofline"] = box["copy_frac"]
-        summ[f"box_{prec}_roofline"] = box["roof_frac"]
+        _roofline_rows(L, summ, "box", prec, box)
         summ[f"box_{prec}_mlups"] = m
         if pack and "error" not in pack:
             lim = 1.2 * pack["porosity"] * box["s_per_step"]
             L.append(f"| pack {prec}: time per step vs 1.2 x porosity x box (ms) | {pack['s_per_step'] * 1e3:.2f} | "
                      f"{lim * 1e3:.2f} | {pack['s_per_step'] / lim:.2f} | <= 1.00 | {_pf(pack['s_per_step'] <= lim)} |")
-            L.append(f"| pack {prec}: fraction of the STREAM-copy roofline | {pack['mlups']:.1f} MLUPS | "
-                     f"{pack['copy_Bps'] / pack['bytes_per_update'] * 1e-6:.1f} MLUPS | "
-                     f"{pack['copy_frac']:.2f} | >= 0.50 | {_pf(pack['copy_frac'] >= 0.5)} |")
-            L.append(f"| pack {prec}: fraction of the in-place update ceiling (stricter) | {pack['mlups']:.1f} MLUPS | "
-                     f"{pack['roof_mlups']:.1f} MLUPS | {pack['roof_frac']:.2f} | >= 0.50 | "
-                     f"{_goal(pack['roof_frac'] >= 0.5)} |")
-            summ[f"pack_{prec}_copy_roofline"] = pack["copy_frac"]
-            summ[f"pack_{prec}_roofline"] = pack["roof_frac"]
+            _roofline_rows(L, summ, "pack", prec, pack)
             summ[f"pack_{prec}_time_ratio"] = pack["s_per_step"] / lim
             summ[f"pack_{prec}_mlups"] = pack["mlups"]
             if prec == "float64":
