@@ -1012,11 +1012,11 @@ def cylinders_markdown(docs, args, D, folder):
 
 
 # ===================================================================== packing
-#: the comparison's scenes, seeds and grain count (benchmarks/seed_packing.yaml: 280 grains in a
-#: 6 d laterally periodic box make a bed ~8.3 d tall)
+#: the comparison's scenes, seeds and grain count (benchmarks/seed_packing.yaml: 320 grains in a
+#: 6 d laterally periodic box make a bed ~8.3 d tall; 280 made only 7.3 d)
 PACK_SCENES = ("vacuum", "fluid", "plug")
 PACK_SEEDS = (1, 2, 3)
-PACK_GRAINS = 280
+PACK_GRAINS = 320
 PACK_RUNS = "runs/seed_sand"
 #: margin of the central region from the floor and the free surface, mean grain diameters
 PACK_MARGIN_D = 2.0

@@ -1,10 +1,10 @@
 # The seed study's packing comparison (issue 10; benchmarks/seed_cases.py packing):
-# sand grains (library from `lbdem synth --case sand-300`, 280 of its 373 whole grains,
+# sand grains (library from `lbdem synth --case sand-300`, 320 of its 373 whole grains,
 # mean equivalent d 0.289 mm = 23 voxels of 12.5 um), 2650 kg/m^3, in water at 20 C,
 # laterally periodic box 6 mean diameters wide: 1.7375 mm = 139 voxels of the scan (a
 # periodic side must be a whole number of voxels for `lbdem voxelise`; the DEM needs
 # 2 x (largest bounding diameter 0.823 mm + skin 0.032 mm) = 1.71 mm, lbdem/dem/broadphase.py);
-# 280 grains make a bed ~8.3 d tall; groups of ten, the same settings for vacuum,
+# 320 grains make a bed ~8.3 d tall (280 made 7.3 d, session 7); groups of ten, the same settings for vacuum,
 # fluid and plug: only --scene and --seed change.
 #
 # One setting differs from the engine defaults, to make the pour cheaper (measured in
