@@ -101,10 +101,83 @@ def body_grid_covered(g, s):
 def volume_inside(sdf, sub=8):
     """Voxels of the trilinear interpolant's region sdf < 0 (``lbdem.grains.trilinear_volume``:
     sub^3 samples per voxel where the surface may pass; 8^3 are within ~0.02 % of 10^3 on a
-    radius-4 sphere, the 4^3 used before 2026-12-18 were 0.2 % low there)."""
+    radius-4 sphere, the 4^3 used before 2026-12-18 were 0.2 % low there): the solid the
+    DEM's contact search and ``lbdem.voxelise`` see on this grid."""
     from lbdem.grains import trilinear_volume
 
     return trilinear_volume(sdf, sub)
+
+
+def levelset_volume(sdf, sub=8):
+    """Voxels enclosed by the zero level of the interpolating cubic spline of ``sdf``
+    (``lbdem.grains.level_set_volume``, unbiased on curved surfaces; for an older tree
+    without it, the same estimate by ``ndimage.map_coordinates(order=3)`` on sub^3
+    samples of every voxel within 2 voxels of the surface)."""
+    try:
+        from lbdem.grains import level_set_volume
+    except ImportError:
+        from scipy import ndimage as ndi
+
+        f = np.asarray(sdf, float)
+        h = np.abs(np.diff(f, axis=0)).max()
+        idx = np.argwhere(np.abs(f) <= 2 * h)
+        off = (np.stack(np.meshgrid(*[np.arange(sub)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) / sub - 0.5
+        pts = (idx[:, None, :] + off[None]).reshape(-1, 3).T
+        v = ndi.map_coordinates(f, pts, order=3, mode="mirror")
+        return float(np.count_nonzero(f < -2 * h) + np.count_nonzero(v < 0) / sub**3)
+    return level_set_volume(sdf, sub)
+
+
+def dem_view(mask, meth, nodes=300, shift_body=False):
+    """What the DEM makes of ``mask``'s level set: the one-grain library of ``mask``
+    (``build_library`` with method ``meth``, unit voxels, pad 3: its grid is grown to
+    hold the body grid), resampled into the body frame by
+    ``LevelSetShape.from_library_grain``: (trilinear solid of the body grid over the
+    voxel count, the contact search's Lipschitz bound there).  ``shift_body``: the body
+    grid first shifted by the constant that gives its trilinear solid the level set's
+    volume (``levelset_volume`` of the library sdf; the DEM-side correction proposed
+    in levelset.md, not in the DEM)."""
+    from lbdem.dem import bodies
+    from lbdem.grains import build_library
+    from lbdem.segment import seg_from_labels
+
+    m, tol = _sdf_kwargs(meth)
+    g = build_library(seg_from_labels(mask.astype(np.int32), 1.0), nodes=nodes, sdf_method=m, fit_tol=tol)[0]
+    sh = bodies.LevelSetShape.from_library_grain(g)
+    body = np.asarray(sh.sdf, float)
+    if shift_body:
+        body = body - trilinear_shift(body, levelset_volume(g.sdf))
+    return volume_inside(body) / mask.sum(), bodies._trilinear_lipschitz(body, sh.spacing)
+
+
+def trilinear_shift(f, target, sub=8):
+    """The constant c (units of ``f``, unit voxels) for which the trilinear solid of
+    ``f - c`` holds ``target`` voxels (bisection on ``volume_inside``, 1e-4 voxel)."""
+    lo, hi = -0.5, 0.5
+    for _ in range(14):
+        c = 0.5 * (lo + hi)
+        if volume_inside(f - c, sub) < target:
+            lo = c
+        else:
+            hi = c
+    return 0.5 * (lo + hi)
+
+
+def interp_error(phi, dist_fn, band_w=1.0, n=20000, seed=0):
+    """(rms, largest) error of the TRILINEAR interpolant of ``phi`` (voxel units, as the
+    DEM and ``Grain.sdf_at`` read it) against the true distance ``dist_fn`` (points
+    (N, 3) z, y, x in voxel-index units -> distance) at random points within ``band_w``
+    voxels of the surface."""
+    from scipy import ndimage as ndi
+
+    rng = np.random.default_rng(seed)
+    f = np.asarray(phi, float)
+    pts = rng.uniform(1, np.array(f.shape) - 2, size=(8 * n, 3))
+    d = dist_fn(pts)
+    keep = np.abs(d) < band_w
+    pts, d = pts[keep][:n], d[keep][:n]
+    e = ndi.map_coordinates(f, pts.T, order=1) - d
+    return float(np.sqrt((e**2).mean())), float(np.abs(e).max())
 
 
 def sand_seg():
@@ -126,7 +199,7 @@ def library_study(seg, pad):
         m, tol = _sdf_kwargs(meth)
         lib = build_library(seg, nodes=500, exclude_border=True, pad=pad, sdf_method=m, fit_tol=tol)
         wall = time.perf_counter() - t0
-        lab_all, lab_ext, dem, dem_all, cover, vol = [], [], [], [], [], []
+        lab_all, lab_ext, dem, dem_all, cover, vol, vol_ls, vol_dem = [], [], [], [], [], [], [], []
         for g in lib:
             f = g.sdf.astype(float)
             lab_all.append(all_cells_bound(f, g.spacing))
@@ -135,7 +208,11 @@ def library_study(seg, pad):
             dem.append(bodies._trilinear_lipschitz(np.asarray(s.sdf, float), s.spacing))
             dem_all.append(all_cells_bound(np.asarray(s.sdf, float), s.spacing))
             cover.append(body_grid_covered(g, s))
-            vol.append(volume_inside(g.sdf) / np.count_nonzero(g.mask))
+            nv = np.count_nonzero(g.mask)
+            vol.append(volume_inside(g.sdf) / nv)
+            vol_ls.append(levelset_volume(g.sdf) / nv)
+            vol_dem.append(volume_inside(np.asarray(s.sdf, float) / s.spacing[0]) * s.spacing[0] ** 3
+                           / (nv * float(np.prod(g.spacing))))
         libs[meth] = lib
         q = lambda a: [float(np.median(a)), float(np.max(a))]  # noqa: E731
         print(json.dumps({"study": "library", "method": meth, "sdf_fits": lib.attrs["sdf_fits"],
@@ -146,14 +223,21 @@ def library_study(seg, pad):
                           "lip_dem_resampled_median_max": q(dem), "lip_dem_all_cells_median_max": q(dem_all),
                           "body_grid_in_lab_grid_min": float(np.min(cover)),
                           "mean_grid_voxels": float(np.mean([g.sdf.size for g in lib])),
-                          "volume_over_voxels_min_max": [float(np.min(vol)), float(np.max(vol))]}), flush=True)
+                          "vol_levelset_over_voxels_min_median_max": np.percentile(vol_ls, [0, 50, 100]).tolist(),
+                          "vol_trilinear_over_voxels_min_median_max": np.percentile(vol, [0, 50, 100]).tolist(),
+                          "vol_dem_body_over_voxels_min_median_max": np.percentile(vol_dem, [0, 50, 100]).tolist()}),
+              flush=True)
     return libs
 
 
-def sphere_study(radii=(4.0, 6.0, 8.3, 10.0, 12.7, 16.0)):
+def sphere_study(radii=(4.0, 6.0, 8.3, 10.0, 12.7, 16.0), dem=True):
     """Voxelised spheres (voxel centres with r < R, centre off the grid): the error of
     the distance within 3 voxels of the surface and over the whole grid (6 voxels of
-    background around the sphere), voxels."""
+    background around the sphere), voxels; the error of its trilinear interpolant at
+    random points within 3 voxels of the surface (what the DEM and ``Grain.sdf_at``
+    read between the nodes); volumes over the voxel count and over 4/3 pi R^3: the
+    level set's (cubic spline, ``levelset_volume``), the trilinear solid on the same grid
+    and (``dem``) after the DEM's resampling into the body frame (``dem_view``)."""
     from lbdem.grains import signed_distance
 
     for R in radii:
@@ -162,6 +246,12 @@ def sphere_study(radii=(4.0, 6.0, 8.3, 10.0, 12.7, 16.0)):
         z, y, x = np.mgrid[0:n, 0:n, 0:n] + 0.5
         r = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2)
         band = np.abs(r - R) < 3
+        nvox = np.count_nonzero(r < R)
+        exact = 4 / 3 * np.pi * R**3
+
+        def dist(pz, c=c, R=R):  # index (z, y, x) -> true distance
+            return np.sqrt(((pz + 0.5 - c[::-1]) ** 2).sum(axis=1)) - R
+
         for meth in METHODS:
             t0 = time.perf_counter()
             m, tol = _sdf_kwargs(meth)
@@ -170,13 +260,20 @@ def sphere_study(radii=(4.0, 6.0, 8.3, 10.0, 12.7, 16.0)):
             cpu = time.process_time() - c0
             wall = time.perf_counter() - t0
             e = phi - (r - R)
-            print(json.dumps({"study": "sphere", "R_vox": R, "method": meth, "kind": kind, "grid": n, "s": wall,
-                              "cpu_s": cpu, "volume_over_voxels": volume_inside(phi) / np.count_nonzero(r < R),
-                              "volume_over_exact": volume_inside(phi) / (4 / 3 * np.pi * R**3),
-                              "lip_exterior": exterior_bound(phi.astype(float), (1.0, 1.0, 1.0)),
-                              "band3_mean": float(e[band].mean()), "band3_rms": float(np.sqrt((e[band] ** 2).mean())),
-                              "band3_max": float(np.abs(e[band]).max()), "all_rms": float(np.sqrt((e ** 2).mean())),
-                              "all_max": float(np.abs(e).max())}), flush=True)
+            vls, vtri = levelset_volume(phi), volume_inside(phi)
+            irms, imax = interp_error(phi, dist)
+            row = {"study": "sphere", "R_vox": R, "method": meth, "kind": kind, "grid": n, "s": wall,
+                   "cpu_s": cpu, "vol_levelset_over_voxels": vls / nvox, "vol_levelset_over_exact": vls / exact,
+                   "vol_trilinear_over_voxels": vtri / nvox, "vol_trilinear_over_exact": vtri / exact,
+                   "lip_exterior": exterior_bound(phi.astype(float), (1.0, 1.0, 1.0)),
+                   "band3_mean": float(e[band].mean()), "band3_rms": float(np.sqrt((e[band] ** 2).mean())),
+                   "band3_max": float(np.abs(e[band]).max()), "all_rms": float(np.sqrt((e ** 2).mean())),
+                   "all_max": float(np.abs(e).max()), "trilinear_band1_rms": irms, "trilinear_band1_max": imax}
+            if dem:
+                vd, lip = dem_view(r < R, meth)
+                row.update({"vol_dem_body_over_voxels": vd, "vol_dem_body_over_exact": vd * nvox / exact,
+                            "lip_dem_body": lip})
+            print(json.dumps(row), flush=True)
 
 
 def ellipsoid_study(axes=(14.0, 9.0, 6.0), centre=(23.6, 24.3, 24.1), ang=0.5, n=48):
@@ -199,9 +296,10 @@ def ellipsoid_study(axes=(14.0, 9.0, 6.0), centre=(23.6, 24.3, 24.1), ang=0.5, n
         phi, kind = signed_distance(m, (1.0, 1.0, 1.0), mm, fit_tol=tol, return_kind=True)
         cpu = time.process_time() - c0
         e = phi - d
-        vol = volume_inside(phi)
+        vol, vls = volume_inside(phi), levelset_volume(phi)
         print(json.dumps({"study": "ellipsoid", "axes_vox": list(axes), "method": meth, "kind": kind, "cpu_s": cpu,
-                          "volume_over_voxels": vol / np.count_nonzero(m), "volume_over_exact": vol / exact,
+                          "vol_levelset_over_voxels": vls / np.count_nonzero(m), "vol_levelset_over_exact": vls / exact,
+                          "vol_trilinear_over_voxels": vol / np.count_nonzero(m), "vol_trilinear_over_exact": vol / exact,
                           "band3_mean": float(e[band].mean()), "band3_rms": float(np.sqrt((e[band] ** 2).mean())),
                           "band3_max": float(np.abs(e[band]).max())}), flush=True)
 

@@ -85,7 +85,10 @@ SDF_DEFINITIONS = {
               "d_out - h/2 outside, h = min spacing; zero level at the voxel faces"),
     "smooth": ("signed distance to a smooth sub-voxel surface, m, negative inside: a sphere or ellipsoid "
                "fitted to the mask where it is consistent with it (sdf_fit_tol), else the volume-preserving "
-               "level of the Gaussian-smoothed mask (sigma 1 voxel), re-distanced at h/4"),
+               "level of the Gaussian-smoothed mask (sigma 1 voxel), re-distanced at h/4; the volume enclosed "
+               "by the zero level of the samples' cubic spline is the voxel count (a fit: its own volume within "
+               "0.9 % of the count); a trilinear interpolant of it holds h^2/12 x the surface integral of "
+               "lap(sdf) less (a sphere: h^2/(6R) of its radius)"),
 }
 #: the definition of libraries written without ``sdf_method`` (the voxel faces)
 SDF_DEFINITION = SDF_DEFINITIONS["voxel"]
@@ -255,9 +258,10 @@ SDF_METHODS = ("smooth", "voxel")
 FIT_TOL = 0.12
 #: a fitted sphere or ellipsoid keeps its own volume where that lies within this
 #: fraction of the mask's voxel count, else the nearest end of that range (the issue's
-#: 1 % less 0.1 % for the sampling of the trilinear solid, ``VOLUME_SUB``)
+#: 1 % less 0.1 % for the sampling of the volume, ``VOLUME_SUB``)
 VOLUME_TOL = 0.009
-#: samples per voxel and axis of the trilinear solid's volume (the volume shift)
+#: samples per voxel and axis of the level set's volume (:func:`level_set_volume`, the
+#: volume shift; 6^3: within 0.02 % of 10^3 for spheres of radius 4-16 voxels)
 VOLUME_SUB = 6
 
 
@@ -287,12 +291,17 @@ def signed_distance(mask, spacing, method="smooth", *, sigma=1.0, upsample=4, fi
         ``|grad| ~ 1`` outside the grain (trilinear cell bound 1.15-1.25 against 1.73
         for the voxel faces), the surface has no facets, and the volume of ``sdf < 0``
         is the voxel count's (fine nodes; a final constant shift of at most 0.1 voxel
-        makes the trilinear interpolant's solid, sampled ``VOLUME_SUB``^3 per voxel,
-        keep it too).  Before that, a sphere and an ellipsoid are fitted to the mask
-        (see ``fit_tol``); where one is consistent with it, the distance is the exact
-        distance to that shape, shifted so that the trilinear solid keeps the shape's
-        own volume, or the nearest volume within ``VOLUME_TOL`` (0.9 %) of the voxel
-        count.
+        makes the level set's volume, :func:`level_set_volume`, keep it too).  Before
+        that, a sphere and an ellipsoid are fitted to the mask (see ``fit_tol``); where
+        one is consistent with it, the distance is the exact distance to that shape,
+        shifted only where the shape's own volume lies more than ``VOLUME_TOL`` (0.9 %)
+        from the voxel count, onto the nearest end of that range.
+        The volume is that of the zero level of the samples' interpolating cubic
+        spline (unbiased on curved surfaces); a trilinear interpolant of ``sdf`` (the
+        DEM's contact search, ``Grain.sdf_at``, ``lbdem.voxelise``) encloses less, by
+        ``h^2 / 12`` x the surface integral of ``lap(sdf)`` (a sphere: ``h^2 / (6 R)``
+        of its radius, 3.1 % of its volume at R = 4 voxels, 0.6 % at 16): that is the
+        interpolation's bias, not the level set's (:func:`trilinear_volume`).
         ``voxel``: distance to the voxel faces,
         ``-(d_in - h/2)`` inside, ``d_out - h/2`` outside (d_in / d_out Euclidean
         distances to the nearest voxel of the other phase, h = min spacing); its
@@ -320,10 +329,8 @@ def signed_distance(mask, spacing, method="smooth", *, sigma=1.0, upsample=4, fi
     error about 0.02 voxel) with an rms error of 0.08 voxel and a largest error of
     0.23-0.35 voxel at the poles, where the voxel faces lie half a voxel off the sphere.
     The mask holds it much better globally: the fitted sphere's distance is within
-    0.02 voxel of the true one (0.015-0.041 with the volume shift from 6 voxels radius,
-    0.062 at 4: the trilinear interpolant of the exact distance to a radius-4 sphere
-    holds 3 % less than the sphere, so keeping the volume costs a 0.045-voxel shift
-    there), and on the segmented
+    0.02 voxel of the true one (0.020 / 0.013 / 0.007 / 0.005 / 0.004 / 0.005 at R = 4 /
+    6 / 8.3 / 10 / 12.7 / 16 voxels, volume shift included), and on the segmented
     spheres of a noisy synthetic scan it is 3x closer to the true spheres than the
     smoothed mask (benchmarks/results/levelset.md).  Cost: about 0.1-1 s per grain
     (the fits: 10-50 ms).
@@ -409,7 +416,7 @@ def _quadric_signed_distance(mask, sp, tol):
     core = tuple(slice(max(int(lo[k]) - 3, 0), int(hi[k]) + 4) for k in range(3))
     # the fitted shape's own volume (voxels), kept within VOLUME_TOL of the voxel count
     v_fit = 4.0 / 3.0 * np.pi * float(np.prod(a)) / float(np.prod(scale))
-    return _trilinear_volume_shift(sdf, mask, core, sp, target=v_fit, tol=VOLUME_TOL).astype(np.float32), kind
+    return _volume_shift(sdf, mask, core, sp, target=v_fit, tol=VOLUME_TOL).astype(np.float32), kind
 
 
 def _fit_quadric(P, s, cov, sphere):
@@ -589,28 +596,137 @@ def _region_samples(s, idx, sub):
 
 def trilinear_volume(sdf, sub=VOLUME_SUB):
     """Volume, in voxels, of the region ``sdf < 0`` of the trilinear interpolant of
-    ``sdf`` on the voxel centres (what the DEM and ``Grain.sdf_at`` use; ``sub``^3
-    midpoint samples per voxel where the surface may pass, see
-    :func:`_trilinear_samples`; outside the grid the nearest value)."""
+    ``sdf`` on the voxel centres (what the DEM's contact search, ``Grain.sdf_at`` and
+    ``lbdem.voxelise`` interpolate; ``sub``^3 midpoint samples per voxel where the
+    surface may pass, see :func:`_trilinear_samples`; outside the grid the nearest
+    value).  On a curved surface it is biased low: the interpolant of a distance
+    exceeds it between the nodes by ``h^2 / 2 sum_a t_a (1 - t_a) phi_aa``, on average
+    ``h^2 / 12 lap(phi)``, so the solid loses ``h^2 / 12`` times the surface integral
+    of the mean-curvature sum (a sphere: ``h^2 / (6 R)`` of its radius, 3.1 % of its
+    volume at R = 4 voxels); :func:`level_set_volume` is the unbiased estimate."""
     sub = int(sub)
     n_full, v = _trilinear_samples(sdf, sub, 0.0)
     return (n_full * sub**3 + int(np.count_nonzero(v < 0))) / sub**3
 
 
-def _trilinear_volume_shift(sdf, mask, core, sp, target=None, tol=0.0):
-    """``sdf`` minus the constant (clipped to 0.1 voxel) that gives the solid of its
-    trilinear interpolant (``VOLUME_SUB``^3 samples per voxel of the ``core`` box, which
-    holds the solid) the volume ``target`` (voxels; default: the mask's voxel count),
-    itself clipped to within ``tol`` (relative) of the voxel count.  The interpolant
-    of a convex distance cuts the corners (by up to h^2 / (4 R) between the nodes), so
-    the shift is needed at all; a fitted shape's own volume is a better estimate of a
-    small grain's than its voxel count (a voxelised sphere of radius 4 voxels: the count
-    is 1.1 % above 4/3 pi R^3 here), so a fit keeps its own volume as far as
-    ``VOLUME_TOL`` of the count allows, and the shift (the level set's error at the
-    nodes) stays smaller.  (3^3 samples per voxel, used before, put the solid of a
-    radius-4 sphere 0.5 % too high; 6^3 are within 0.03 % of 10^3.)"""
+def level_set_volume(sdf, sub=VOLUME_SUB):
+    """Volume, in voxels, enclosed by the zero level of ``sdf`` read as samples of a
+    smooth function: the region ``< 0`` of its interpolating cubic B-spline (``ndimage``
+    order 3, mode "mirror"), ``sub``^3 midpoint samples per voxel where the surface may
+    pass (:func:`_cubic_samples`).  The interpolation error is O(h^4): for the exact
+    distance to a sphere of radius 4-16 voxels this is 4/3 pi R^3 within 0.1 %
+    (``benchmarks/results/levelset.md``), where :func:`trilinear_volume` is 3.1-0.2 %
+    low.  The volume that :func:`signed_distance` keeps."""
+    sub = int(sub)
+    n_full, v = _cubic_samples(sdf, sub, 0.0)
+    return (n_full * sub**3 + int(np.count_nonzero(v < 0))) / sub**3
+
+
+@njit(cache=True)
+def _mirror(k, n):
+    """Index ``k`` reflected into [0, n) about the end samples (``ndimage`` mode "mirror")."""
+    if n == 1:
+        return 0
+    p = 2 * (n - 1)
+    k = abs(k) % p
+    return p - k if k >= n else k
+
+
+def _cubic_weights(sub):
+    """(sub, 5) cubic B-spline weights of the coefficients i - 2 .. i + 2 at the ``sub``
+    midpoints ``i + (j + 1/2) / sub - 1/2`` of voxel region i (the same for every i)."""
+    W = np.zeros((sub, 5))
+    for j in range(sub):
+        u = (j + 0.5) / sub - 0.5
+        b, f = (-1, u + 1.0) if u < 0 else (0, u)  # cell [i + b, i + b + 1], fraction f
+        w = ((1 - f) ** 3 / 6, 2 / 3 - f * f + f**3 / 2, 2 / 3 - (1 - f) ** 2 + (1 - f) ** 3 / 2, f**3 / 6)
+        W[j, b + 1:b + 5] = w  # coefficients i + b - 1 .. i + b + 2
+    return W
+
+
+@njit(cache=True)
+def _cubic_region_samples(c, idx, W):
+    """Values of the cubic B-spline with coefficients ``c`` [z, y, x] (mirror extension)
+    at the ``sub``^3 midpoints of each voxel region ``idx`` (M, 3), separably: 5^3
+    coefficients per region, contracted along x, y, z with the weights ``W`` (sub, 5)."""
+    n = c.shape
+    m = idx.shape[0]
+    sub = W.shape[0]
+    ns = sub * sub * sub
+    out = np.empty(m * ns)
+    C = np.empty((5, 5, 5))
+    T1 = np.empty((5, 5, sub))
+    T2 = np.empty((5, sub, sub))
+    for i in range(m):
+        for a in range(5):
+            za = _mirror(idx[i, 0] + a - 2, n[0])
+            for b in range(5):
+                yb = _mirror(idx[i, 1] + b - 2, n[1])
+                for e in range(5):
+                    C[a, b, e] = c[za, yb, _mirror(idx[i, 2] + e - 2, n[2])]
+        for a in range(5):
+            for b in range(5):
+                for jx in range(sub):
+                    acc = 0.0
+                    for t in range(5):
+                        acc += C[a, b, t] * W[jx, t]
+                    T1[a, b, jx] = acc
+        for a in range(5):
+            for jy in range(sub):
+                for jx in range(sub):
+                    acc = 0.0
+                    for t in range(5):
+                        acc += T1[a, t, jx] * W[jy, t]
+                    T2[a, jy, jx] = acc
+        k = i * ns
+        for jz in range(sub):
+            for jy in range(sub):
+                for jx in range(sub):
+                    acc = 0.0
+                    for t in range(5):
+                        acc += T2[t, jy, jx] * W[jz, t]
+                    out[k] = acc
+                    k += 1
+    return out
+
+
+def _cubic_samples(s, sub, cap, inner=None):
+    """As :func:`_trilinear_samples`, for the interpolating cubic B-spline of ``s``
+    (coefficients over all of ``s``; samples only in the voxels of the ``inner`` box,
+    default all): (voxels whose region lies wholly below ``-cap``, samples of the
+    others).  The spline of samples of a distance stays within a few percent of the
+    node range of the neighbourhood, so a region is skipped only where its centre lies
+    ``1.25 x`` the trilinear reach beyond ``cap`` (the test pins the skip against full
+    sampling)."""
+    from scipy import ndimage as ndi
+
+    s = np.ascontiguousarray(s, np.float64)
+    reach = 1.25 * 0.5 * sum(float(np.abs(np.diff(s, axis=a)).max()) for a in range(3) if s.shape[a] > 1)
+    inner = inner or tuple(slice(0, n) for n in s.shape)
+    si = s[inner]
+    n_full = int(np.count_nonzero(si < -(reach + cap)))
+    idx = np.argwhere(np.abs(si) <= reach + cap).astype(np.int64) + np.array([c.start for c in inner], np.int64)
+    c = ndi.spline_filter(s, order=3, mode="mirror")
+    return n_full, _cubic_region_samples(c, idx, _cubic_weights(int(sub)))
+
+
+def _volume_shift(sdf, mask, core, sp, target=None, tol=0.0):
+    """``sdf`` minus the constant (clipped to 0.1 voxel) that gives the region ``< 0``
+    of its interpolating cubic spline (:func:`level_set_volume`, ``VOLUME_SUB``^3
+    samples per voxel of the ``core`` box, which holds the surface; the spline over the
+    box grown by 3 voxels) the volume ``target`` (voxels; default: the mask's voxel
+    count), itself clipped to within ``tol`` (relative) of the voxel count.  The
+    spline's volume is unbiased on curved surfaces (the trilinear interpolant's is not:
+    it cuts convex surfaces inwards by h^2 / 12 lap(phi) on average, and a shift that
+    made the trilinear solid keep the volume moved a sphere's level set by h^2 / (6 R):
+    0.042 voxel at R = 4), so the shift corrects only the level itself.  A fitted
+    shape's own volume is a better estimate of a small grain's than its voxel count (a
+    voxelised sphere of radius 4 voxels: the count is 1.1 % above 4/3 pi R^3 here), so
+    a fit keeps its own volume as far as ``VOLUME_TOL`` of the count allows."""
     cap = 0.1 * float(sp.min())
-    n_full, v = _trilinear_samples(sdf[core], VOLUME_SUB, cap)
+    box = tuple(slice(max(c.start - 3, 0), min(c.stop + 3, n)) for c, n in zip(core, sdf.shape))
+    inner = tuple(slice(c.start - b.start, c.stop - b.start) for c, b in zip(core, box))
+    n_full, v = _cubic_samples(sdf[box], VOLUME_SUB, cap, inner)
     nvox = float(np.count_nonzero(mask))
     want = nvox if target is None or not np.isfinite(target) else float(target)
     want = min(max(want, nvox * (1.0 - tol)), nvox * (1.0 + tol))
@@ -713,10 +829,10 @@ def _smooth_signed_distance(mask, sp, sigma, up, refine=3.0):
         dq = np.sqrt(((x - q) ** 2).sum(axis=0))
         d[near] = np.where(ok, np.minimum(dq, d[near]), d[near])
     sdf = np.where(inside, -d, d)
-    # the trilinear interpolant (what the DEM and sdf_at use) cuts convex corners: shift
-    # the level by the constant (at most 0.1 voxel) that gives its solid the voxel count
-    # (the solid lies in the core box)
-    return _trilinear_volume_shift(sdf, mask, core, sp).astype(np.float32)
+    # the re-distancing moves the level slightly (foot points, nearest-point search):
+    # shift by the constant (at most 0.1 voxel) that gives the level set's volume
+    # (cubic spline of sdf, unbiased on curved surfaces) the voxel count
+    return _volume_shift(sdf, mask, core, sp).astype(np.float32)
 
 
 def _upsample_cubic(g, up):
@@ -1075,4 +1191,4 @@ def library_summary(lib):
 
 
 __all__ = ["Grain", "Library", "build_library", "write_library", "read_library", "signed_distance",
-           "surface_nodes", "distributions", "library_summary"]
+           "surface_nodes", "distributions", "library_summary", "level_set_volume", "trilinear_volume"]

@@ -184,14 +184,15 @@ def _polyhedron(n=40, seed=3):
 
 
 def _volume_inside(sdf, sub=8):
-    """Voxels (volume in voxel units) of the trilinear interpolant's region sdf < 0
-    (as the DEM resamples trilinearly), counted on sub^3 samples per voxel where the
-    surface may pass (8^3: within ~0.02 % of 10^3 on a radius-4 sphere)."""
-    return G.trilinear_volume(sdf, sub)
+    """Voxels enclosed by the level set's zero surface (the interpolating cubic spline
+    of the samples, unbiased on curved surfaces: what ``signed_distance`` keeps),
+    counted on sub^3 samples per voxel where the surface may pass."""
+    return G.level_set_volume(sdf, sub)
 
 
 def test_trilinear_volume_skips_only_voxels_wholly_on_one_side():
-    """The boundary-voxel sampling counts exactly what sampling every voxel counts."""
+    """The boundary-voxel sampling counts exactly what sampling every voxel counts, for
+    the trilinear interpolant and for the cubic spline."""
     from scipy.ndimage import map_coordinates
 
     m, d = _sphere(n=20, R=5.0, centre=(10.2, 9.9, 10.4))
@@ -201,8 +202,21 @@ def test_trilinear_volume_skips_only_voxels_wholly_on_one_side():
         c = np.stack(np.meshgrid(*ax, indexing="ij")).reshape(3, -1)
         full = np.count_nonzero(map_coordinates(sdf, c, order=1, mode="nearest") < 0) / sub**3
         assert G.trilinear_volume(sdf, sub) == full
-    # and converges to the exact ball as the distance does (exact sphere distance, R = 5)
-    assert G.trilinear_volume(d, 8) == pytest.approx(4 / 3 * np.pi * 5.0**3, rel=0.03)
+        full3 = np.count_nonzero(map_coordinates(sdf, c, order=3, mode="mirror") < 0) / sub**3
+        assert G.level_set_volume(sdf, sub) == full3
+
+
+@pytest.mark.parametrize("R", [4.0, 8.3])
+def test_level_set_volume_is_unbiased_where_the_trilinear_solid_is_not(R):
+    """Of the exact distance to a sphere, the cubic spline's solid is the ball within
+    0.1 %; the trilinear interpolant's is smaller by the analytic second-order bias
+    (the interpolant exceeds the distance by h^2 / 12 lap(phi) = h^2 / (6 R) on average:
+    a volume fraction h^2 / (2 R^2), 3.1 % at R = 4) to within 0.1 %."""
+    n = int(2 * R + 10)
+    _, d = _sphere(n=n, R=R, centre=(n / 2 + 0.2, n / 2 - 0.1, n / 2 + 0.37))
+    ball = 4 / 3 * np.pi * R**3
+    assert G.level_set_volume(d) == pytest.approx(ball, rel=1e-3)
+    assert G.trilinear_volume(d, 8) == pytest.approx(ball * (1 - 0.5 / R**2), rel=1e-3)
 
 
 def test_smooth_sdf_is_the_distance_to_a_sphere():
@@ -344,23 +358,24 @@ def test_sdf_method_is_checked():
 @pytest.mark.parametrize("R", [4.0, 6.0, 8.3, 12.7])
 def test_fitted_sdf_is_the_true_distance_to_a_voxelised_sphere(R):
     """A voxelised sphere (centre off the grid) is recognised as one, and its level set is
-    the true distance within 0.05 voxel from R = 6 (R = 4: 0.062; the constant shift
-    that gives the trilinear solid the sphere's volume is ~0.045 voxel there: the
-    trilinear interpolant of the exact distance holds 3 % less); the trilinear solid
-    keeps the fitted sphere's volume (within 0.5 % of 4/3 pi R^3) and the voxel count
-    within 1 %; the smoothed mask alone is 0.2-0.35 voxel off at the poles."""
+    the true distance within 0.05 voxel (measured 0.020 / 0.013 / 0.007 / 0.004 at R = 4 /
+    6 / 8.3 / 12.7), with |grad| ~ 1 (the trilinear cell bound of the exact distance,
+    1 + O(h / R)); the level set's volume is the fitted sphere's (within 0.5 % of
+    4/3 pi R^3) and the voxel count's within 1 %; the smoothed mask alone is 0.2-0.35
+    voxel off at the poles."""
     n = int(2 * R + 12)
     m, d_true = _sphere(n=n, R=R, centre=(n / 2 + 0.2, n / 2 - 0.1, n / 2 + 0.37))
     band = np.abs(d_true) < 3
     phi, kind = G.signed_distance(m, (DX, DX, DX), return_kind=True)
     assert kind == "sphere"
     e = phi / DX - d_true
-    assert np.abs(e[band]).max() < (0.065 if R < 5 else 0.05)
-    assert np.abs(e).max() < (0.065 if R < 5 else 0.05)  # the whole grid: an exact distance
+    assert np.abs(e[band]).max() < 0.05
+    assert np.abs(e).max() < 0.05  # the whole grid: an exact distance
     e0 = G.signed_distance(m, (DX, DX, DX), fit_tol=0) / DX - d_true
     assert np.abs(e0[band]).max() > 3 * np.abs(e[band]).max()
     assert _volume_inside(phi / DX) == pytest.approx(np.count_nonzero(m), rel=0.01)
     assert _volume_inside(phi / DX) == pytest.approx(4 / 3 * np.pi * R**3, rel=0.005)
+    assert _exterior_bound(phi.astype(float), (DX, DX, DX))[0] < 1 + 0.9 / R
 
 
 def test_fitted_ellipsoid_and_its_exact_distance():
