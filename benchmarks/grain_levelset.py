@@ -128,15 +128,12 @@ def levelset_volume(sdf, sub=8):
     return level_set_volume(sdf, sub)
 
 
-def dem_view(mask, meth, nodes=300, shift_body=False):
+def dem_view(mask, meth, nodes=300):
     """What the DEM makes of ``mask``'s level set: the one-grain library of ``mask``
     (``build_library`` with method ``meth``, unit voxels, pad 3: its grid is grown to
     hold the body grid), resampled into the body frame by
     ``LevelSetShape.from_library_grain``: (trilinear solid of the body grid over the
-    voxel count, the contact search's Lipschitz bound there).  ``shift_body``: the body
-    grid first shifted by the constant that gives its trilinear solid the level set's
-    volume (``levelset_volume`` of the library sdf; the DEM-side correction proposed
-    in levelset.md, not in the DEM)."""
+    voxel count, the contact search's Lipschitz bound there)."""
     from lbdem.dem import bodies
     from lbdem.grains import build_library
     from lbdem.segment import seg_from_labels
@@ -145,22 +142,69 @@ def dem_view(mask, meth, nodes=300, shift_body=False):
     g = build_library(seg_from_labels(mask.astype(np.int32), 1.0), nodes=nodes, sdf_method=m, fit_tol=tol)[0]
     sh = bodies.LevelSetShape.from_library_grain(g)
     body = np.asarray(sh.sdf, float)
-    if shift_body:
-        body = body - trilinear_shift(body, levelset_volume(g.sdf))
     return volume_inside(body) / mask.sum(), bodies._trilinear_lipschitz(body, sh.spacing)
 
 
-def trilinear_shift(f, target, sub=8):
-    """The constant c (units of ``f``, unit voxels) for which the trilinear solid of
-    ``f - c`` holds ``target`` voxels (bisection on ``volume_inside``, 1e-4 voxel)."""
-    lo, hi = -0.5, 0.5
-    for _ in range(14):
-        c = 0.5 * (lo + hi)
-        if volume_inside(f - c, sub) < target:
-            lo = c
-        else:
-            hi = c
-    return 0.5 * (lo + hi)
+def _level_shift(f, target, cap=0.1):
+    """``lbdem.grains.trilinear_level_shift`` (unit voxels), or for a tree without it the
+    same constant by bisection on the 6^3-sampled trilinear solid."""
+    try:
+        from lbdem.grains import trilinear_level_shift
+    except ImportError:
+        lo, hi = -cap, cap
+        for _ in range(30):
+            c = 0.5 * (lo + hi)
+            lo, hi = (c, hi) if volume_inside(f - c, 6) < target else (lo, c)
+        return 0.5 * (lo + hi)
+    return trilinear_level_shift(f, target, cap)
+
+
+def body_grid_study(radii=(4.0, 6.0, 8.3, 10.0, 12.7, 16.0), n_pts=20000, seed=0):
+    """The DEM's view of a voxelised sphere's library level set (the default method),
+    with the body grid built as ``LevelSetShape.from_library_grain`` builds it (nodes'
+    box + ``BODY_GRID_PAD``, rotated; re-implemented here so that the variants can be
+    compared on one tree): "dem" = trilinear resampling, as the DEM does before the
+    proposal; "dem+shift" = the same shifted by the constant that gives the body grid's
+    trilinear solid the grain's ``volume`` (the proposal, levelset.md); "cubic+shift" =
+    cubic-spline resampling, then that shift.  Rows: body solid over the grain's volume
+    and over 4/3 pi R^3, the shift (voxels), the error of the DEM's function (trilinear
+    on the body grid) against the true distance at random points within 1 voxel of the
+    surface (mean, rms, max), the contact search's Lipschitz bound."""
+    from scipy import ndimage as ndi
+
+    from lbdem.dem import bodies
+    from lbdem.grains import build_library
+    from lbdem.segment import seg_from_labels
+
+    rng = np.random.default_rng(seed)
+    for R in radii:
+        n = int(2 * R + 12)
+        c = n / 2 + np.array([0.2, -0.1, 0.37])  # (x, y, z)
+        z, y, x = np.mgrid[0:n, 0:n, 0:n] + 0.5
+        mask = np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2) < R
+        g = build_library(seg_from_labels(mask.astype(np.int32), 1.0), nodes=300)[0]
+        h = 1.0
+        lo = g.nodes.min(axis=0) - bodies.BODY_GRID_PAD * h
+        hi = g.nodes.max(axis=0) + bodies.BODY_GRID_PAD * h
+        nb = np.maximum(2, np.ceil((hi - lo) / h).astype(int) + 1)
+        Z, Y, X = np.meshgrid(*(lo[k] + h * np.arange(nb[k]) for k in (2, 1, 0)), indexing="ij")
+        L = g.centroid[:, None] + g.axes @ np.stack([X.ravel(), Y.ravel(), Z.ravel()])
+        ci = np.stack([(L[2 - a] - g.origin[2 - a]) / g.spacing[a] for a in range(3)])
+        pb = rng.uniform(lo + h, lo + h * (nb - 2), size=(40 * n_pts, 3))  # body (x, y, z)
+        d = np.sqrt(((g.centroid + pb @ g.axes.T - c) ** 2).sum(axis=1)) - R
+        keep = np.abs(d) < 1
+        pb, d = pb[keep][:n_pts], d[keep][:n_pts]
+        for name, order, shift in (("dem", 1, False), ("dem+shift", 1, True), ("cubic+shift", 3, True)):
+            f = ndi.map_coordinates(g.sdf.astype(np.float64), ci, order=order, mode="nearest").reshape(Z.shape)
+            s = _level_shift(f, g.volume) if shift else 0.0
+            f = f - s
+            vol = volume_inside(f)
+            e = ndi.map_coordinates(f, ((pb - lo) / h)[:, ::-1].T, order=1) - d
+            print(json.dumps({"study": "body_grid", "R_vox": R, "variant": name, "vol_over_grain": vol / g.volume,
+                              "vol_over_exact": vol / (4 / 3 * np.pi * R**3), "shift_vox": s,
+                              "fn_mean": float(e.mean()), "fn_rms": float(np.sqrt((e**2).mean())),
+                              "fn_max": float(np.abs(e).max()), "lip": bodies._trilinear_lipschitz(f, (h, h, h))}),
+                  flush=True)
 
 
 def interp_error(phi, dist_fn, band_w=1.0, n=20000, seed=0):
@@ -181,7 +225,8 @@ def interp_error(phi, dist_fn, band_w=1.0, n=20000, seed=0):
 
 
 def sand_seg():
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    # appended, not prepended: an lbdem on PYTHONPATH (a before/after tree) must stay first
+    sys.path.append(str(Path(__file__).resolve().parents[1]))
     from data_synth import make_case
     from lbdem.segment import seg_from_labels
 
@@ -195,10 +240,10 @@ def library_study(seg, pad):
 
     libs = {}
     for meth in METHODS:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m, tol = _sdf_kwargs(meth)
         lib = build_library(seg, nodes=500, exclude_border=True, pad=pad, sdf_method=m, fit_tol=tol)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         lab_all, lab_ext, dem, dem_all, cover, vol, vol_ls, vol_dem = [], [], [], [], [], [], [], []
         for g in lib:
             f = g.sdf.astype(float)
@@ -217,7 +262,7 @@ def library_study(seg, pad):
         q = lambda a: [float(np.median(a)), float(np.max(a))]  # noqa: E731
         print(json.dumps({"study": "library", "method": meth, "sdf_fits": lib.attrs["sdf_fits"],
                           "pad": pad, "grains": len(lib),
-                          "s_per_grain": wall / len(lib),
+                          "s_per_grain": wall / len(lib), "cpu_s_build": cpu,
                           "mean_grain_voxels": float(np.mean([g.mask.sum() for g in lib])),
                           "lip_lab_all_median_max": q(lab_all), "lip_lab_exterior_median_max": q(lab_ext),
                           "lip_dem_resampled_median_max": q(dem), "lip_dem_all_cells_median_max": q(dem_all),
@@ -536,6 +581,8 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=1, help="interleaved repetitions of the pours")
     ap.add_argument("--workdir", default="/tmp", help="where the two libraries are written")
     ap.add_argument("--no-sphere", action="store_true", help="skip the sphere rows")
+    ap.add_argument("--body-grid", action="store_true",
+                    help="only the DEM body-grid rows of the spheres (the volume-shift proposal)")
     ap.add_argument("--biharmonic", action="store_true", help="only the biharmonic-refit sphere rows")
     ap.add_argument("--pour", default=None, metavar="LIB.h5",
                     help="only the sand pour with the lbdem on PYTHONPATH (library built into LIB.h5 if missing)")
@@ -549,6 +596,9 @@ def main(argv=None):
         return 0
     if args.biharmonic:
         biharmonic_study()
+        return 0
+    if args.body_grid:
+        body_grid_study()
         return 0
     if args.seg_spheres:
         seg_sphere_study(args.seg_spheres)

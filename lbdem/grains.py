@@ -730,15 +730,36 @@ def _volume_shift(sdf, mask, core, sp, target=None, tol=0.0):
     nvox = float(np.count_nonzero(mask))
     want = nvox if target is None or not np.isfinite(target) else float(target)
     want = min(max(want, nvox * (1.0 - tol)), nvox * (1.0 + tol))
-    k = int(round(want * VOLUME_SUB**3)) - n_full * VOLUME_SUB**3
+    return sdf - _level_for(n_full, v, want, VOLUME_SUB, cap)
+
+
+def _level_for(n_full, v, want, sub, cap):
+    """The level (clipped to +-``cap``) below which ``want`` voxels' worth of samples lie:
+    ``n_full`` whole voxels plus the samples ``v`` (``sub``^3 per voxel): of the levels
+    that put k samples below (above the k-th smallest, up to the (k+1)-th), the one
+    nearest 0 (a level set that holds the volume already is left as it is: a flat face
+    on the grid keeps its nodes at 0 instead of the level jumping to the next sample)."""
+    k = int(round(want * sub**3)) - n_full * sub**3
     if k <= 0:
-        shift = -cap
-    elif k >= v.size:
-        shift = cap
-    else:
-        shift = float(np.partition(v, k)[k])
-    shift = float(np.clip(shift, -cap, cap))
-    return sdf - shift
+        return -cap
+    if k >= v.size:
+        return cap
+    p = np.partition(v, (k - 1, k))
+    level = min(max(0.0, float(np.nextafter(p[k - 1], np.inf))), float(p[k]))
+    return float(np.clip(level, -cap, cap))
+
+
+def trilinear_level_shift(sdf, volume, cap, sub=VOLUME_SUB):
+    """The constant ``c`` (units of ``sdf``, clipped to +-``cap``) for which the
+    trilinear interpolant of ``sdf - c`` encloses ``volume`` voxels of its grid
+    (:func:`trilinear_volume`, ``sub``^3 samples per voxel).  For a consumer that reads
+    a level set trilinearly (the DEM's body grid: ``benchmarks/results/levelset.md``
+    proposes it for :meth:`lbdem.dem.bodies.LevelSetShape.from_library_grain`), whose
+    interpolation cuts a convex surface inwards by ``h^2 / 12 lap(phi)`` on average:
+    shifted by this, it holds the grain's volume (the exact distance to a sphere:
+    ``c = h^2 / (6 R)``)."""
+    n_full, v = _trilinear_samples(sdf, int(sub), float(cap))
+    return _level_for(n_full, v, float(volume), int(sub), float(cap))
 
 
 def _smooth_signed_distance(mask, sp, sigma, up, refine=3.0):
@@ -1191,4 +1212,5 @@ def library_summary(lib):
 
 
 __all__ = ["Grain", "Library", "build_library", "write_library", "read_library", "signed_distance",
-           "surface_nodes", "distributions", "library_summary", "level_set_volume", "trilinear_volume"]
+           "surface_nodes", "distributions", "library_summary", "level_set_volume", "trilinear_volume",
+           "trilinear_level_shift"]

@@ -219,6 +219,23 @@ def test_level_set_volume_is_unbiased_where_the_trilinear_solid_is_not(R):
     assert G.trilinear_volume(d, 8) == pytest.approx(ball * (1 - 0.5 / R**2), rel=1e-3)
 
 
+def test_trilinear_level_shift_restores_the_volume_a_trilinear_reader_loses():
+    """The shift that gives the trilinear solid a sphere's volume is the analytic
+    h^2 / (6 R); a level set whose trilinear solid holds the volume already (a box on
+    the grid) is left as it is."""
+    R = 6.0
+    _, d = _sphere(n=26, R=R, centre=(13.2, 12.9, 13.37))
+    ball = 4 / 3 * np.pi * R**3
+    c = G.trilinear_level_shift(d, ball, 0.1)
+    assert c == pytest.approx(1 / (6 * R), rel=0.03)
+    assert G.trilinear_volume(d - c) == pytest.approx(ball, rel=1e-4)  # the same 6^3 samples
+    z, y, x = np.mgrid[0:16, 0:16, 0:16].astype(float)
+    box = np.maximum.reduce([np.abs(x - 8) - 4, np.abs(y - 8) - 3, np.abs(z - 8) - 2])  # faces on nodes
+    assert G.trilinear_volume(box) == 8 * 6 * 4
+    assert G.trilinear_level_shift(box, 8 * 6 * 4, 0.1) == 0.0
+    assert G.trilinear_level_shift(d, 2 * ball, 0.1) == 0.1  # clipped
+
+
 def test_smooth_sdf_is_the_distance_to_a_sphere():
     m, d_true = _sphere()
     band = np.abs(d_true) < 5
