@@ -14,11 +14,18 @@ the smoothed mask), ``smooth`` (the smoothed mask alone, ``fit_tol=0``) and ``vo
   (``LevelSetShape.from_library_grain``): ``lbdem.dem.bodies._trilinear_lipschitz``
   (exterior cells: the bound the contact search uses) and over all cells; median and
   largest over the grains; the fraction of the body grid inside the library grid;
-* the volume of ``sdf < 0`` (trilinear interpolant, 8^3 samples per voxel) over the
-  voxel count;
+* volumes over the voxel count (8^3 samples per voxel where the surface may pass): the
+  level set's (the zero level of the samples' cubic spline, ``levelset_volume``: what
+  ``signed_distance`` keeps since 2026-12-18), the trilinear solid on the library grid
+  (``volume_inside``) and on the DEM's resampled body grid;
 * spheres of radius 4-16 voxels (centre off the grid): mean, rms and largest error of
   the distance within 3 voxels of the surface, and rms and largest over the grid, voxels;
+  the error of its trilinear interpolant within 1 voxel of the surface (what the DEM and
+  ``Grain.sdf_at`` read between the nodes); the volumes above and the Lipschitz bounds;
   the same within 3 voxels for a tilted 14 x 9 x 6 voxel ellipsoid;
+* with ``--body-grid``: only the DEM body-grid rows of the spheres (``body_grid_study``:
+  the resampled body grid as the DEM builds it, with the proposed volume shift, and with
+  cubic resampling + shift, against the true distance);
 * with ``--dem``: the 300-grain sand pour of ``benchmarks/dem_sand_speed.py`` with each
   library (``--t-max`` simulated seconds; runs interleaved smooth, voxel, ...):
   wall time per step, node evaluations per step, bed porosity.
@@ -28,7 +35,7 @@ the smoothed mask), ``smooth`` (the smoothed mask alone, ``fit_tol=0``) and ``vo
   true spheres (``seg_sphere_study``).
 
 Usage: ``python benchmarks/grain_levelset.py [--dem --t-max 0.05 --reps 1] [--pad 3] [--no-sphere]
-[--methods fit,smooth,voxel]``; ``--biharmonic``: only the sphere rows of a biharmonic refit
+[--methods fit,smooth,voxel] [--body-grid]``; ``--biharmonic``: only the sphere rows of a biharmonic refit
 (prototype, not in the library); ``PYTHONPATH=TREE python benchmarks/grain_levelset.py --pour
 LIB.h5 --t-max 10``: only the sand pour with TREE's code (before/after comparisons).
 Prints JSON lines.
