@@ -24,4 +24,12 @@ insertion: {mode: groups, group_size: 10, rest_speed: 0.3}
 stop: {t_max: 20.0}
 output: {interval: 0.05}
 plug: {fluid_density: 998.2, viscosity: 1.002e-3, u_over_umf: 0.5}
-fluid: {density: 998.2, viscosity: 1.002e-3, voxels_per_diameter: 12.0}
+# fluid (scene fluid; measured with benchmarks/fluid_pack_cost.py, benchmarks/results/seed_cases.md packing
+# section): 12 voxels per mean equivalent d (dx 23.8 um, 73 x 73 laterally); tau 0.62 -> 13 DEM steps of 1.72 us
+# per LB step (tau 0.619): lattice Mach 0.057 at the mean grain's settling speed (34.7 mm/s); a higher tau is cheaper
+# but the grains' surface speed reached 0.0825 lattice units at tau 0.646 in the first group (the engine stops at
+# 0.1); the drag does not depend on tau (one sphere of the mean d: settling speed within 0.12 % from tau 0.55 to 0.8);
+# float32 populations (the same settling speed within 0.015 %, half the sweep's memory traffic).  Run with
+# NUMBA_NUM_THREADS=2.  Predicted ~2.9 h on 2 idle cores for 320 grains (NOT the issue's 60 min; the DEM's
+# 1.9 M steps are half of it): benchmarks/fluid_pack_cost.py --predict 13.
+fluid: {density: 998.2, viscosity: 1.002e-3, voxels_per_diameter: 12.0, tau: 0.62, precision: float32}

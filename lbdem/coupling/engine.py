@@ -14,7 +14,9 @@ One LB step (as waLBerla's ``lbm_mesapd_coupling`` orders it):
    surface normal (:func:`lbdem.coupling.kernels.refill`);
 3. **boundary handling** -- the fluid-solid links are listed and moving bounce-back
    is applied on each, summing the Galilean-invariant momentum exchange force and
-   torque (Wen et al. 2014; :func:`lbdem.coupling.kernels.bounce_back`); with
+   torque (Wen et al. 2014; :func:`lbdem.coupling.kernels.bounce_back`; the half-way links
+   of a particle whose links cannot have changed since its last scan come from its link
+   list, bitwise the same: :mod:`lbdem.coupling.links`, ``link_lists``); with
    ``numerics.walls: interpolated`` sphere links use linear interpolated bounce-back
    with their exact q (:func:`lbdem.coupling.kernels.bounce_back_ibb`), and the mass
    it changes is given back to the fluid at the end of each :meth:`step` call;
@@ -103,6 +105,7 @@ from ..lbm.walls import scheme_name
 from ..rotations import quat_multiply, quat_to_matrix
 from ..units import LatticeUnits
 from . import kernels as ck
+from . import links as lk
 from . import mapping as mp
 from .defaults import DEFAULT_REFILL  # noqa: F401  (re-exported: engine.DEFAULT_REFILL)
 
@@ -181,6 +184,52 @@ def terminal_velocity(d, rho_p, rho_f, mu, g):
             break
         u = 0.5 * (u + u_new)
     return u
+
+
+#: level-set shapes of library grains, by (file, its mtime and size, grain id): the fluid
+#: packing scene builds a new engine at every group insertion, and resampling every grain's
+#: level set again cost seconds per rebuild (issue 10)
+_SHAPES = {}
+_SHAPES_MAX = 4096
+
+
+def _library_shape(p, libs):
+    """:class:`lbdem.dem.bodies.LevelSetShape` of a library particle spec (cached)."""
+    import os
+
+    from ..dem.bodies import LevelSetShape
+    from .case import _grain_of
+
+    try:
+        st = os.stat(p.library_file)
+        key = (os.path.realpath(p.library_file), st.st_mtime_ns, st.st_size, int(p.grain))
+    except (OSError, TypeError, ValueError):
+        key = None
+    shp = _SHAPES.get(key) if key is not None else None
+    if shp is None:
+        shp = LevelSetShape.from_library_grain(_grain_of(p, libs))
+        if key is not None:
+            if len(_SHAPES) >= _SHAPES_MAX:
+                _SHAPES.clear()
+            _SHAPES[key] = shp
+    return shp
+
+
+def _outer_radius(sdf, org, h):
+    """Outer radius of a level set on its grid (``sdf`` [z, y, x], grid origin ``org`` and
+    spacing ``h`` (x, y, z), lattice units): the largest distance of a grid point with
+    ``sdf <= 0`` from the centre plus the cell diagonal (and 1e-6).  A point farther than
+    that lies in a cell whose eight corners are all positive, so the trilinear value there
+    is positive: the mapping skips those nodes (:func:`lbdem.coupling.mapping.map_particles_links`)."""
+    sdf = np.asarray(sdf)
+    k, j, i = np.nonzero(sdf <= 0.0)
+    diag = float(np.sqrt(np.sum(np.asarray(h, float) ** 2)))
+    if k.size == 0:
+        return 1e-6
+    x = org[0] + i * h[0]
+    y = org[1] + j * h[1]
+    z = org[2] + k * h[2]
+    return float(np.sqrt(np.max(x * x + y * y + z * z))) + diag + 1e-6
 
 
 class CoupledSimulation:
@@ -372,6 +421,12 @@ class CoupledSimulation:
         self._map_X = np.full((P, 3), np.nan)
         self._map_R = np.full((P, 3, 3), np.nan)
         self._map_dirty = np.ones(P, np.bool_)
+        #: half-way links from per-particle lists while a particle's links cannot have changed
+        #: (lbdem.coupling.links; bitwise the same as scanning every step); interpolated
+        #: links always scan
+        self.link_lists = not self.ibb
+        self._ldirty = np.ones(P, np.bool_)
+        self._lk_alloc(np.zeros(P, np.int64))
         #: prescribed particles that :meth:`step` does not move (X and Q stay as the caller set
         #: them; V and Om still give their surface velocity): the fluid scene's resting grains
         self.hold = np.zeros(P, np.bool_)
@@ -443,6 +498,7 @@ class CoupledSimulation:
         self.bound_lu = np.zeros(P)
         self.motion = [p.motion for p in ps]
         self.free = np.array([p.motion == "free" for p in ps], np.bool_)
+        self._prescribed = np.array([p.motion == "prescribed" for p in ps], np.bool_)
         self.X = np.array([p.position for p in ps], float).reshape(P, 3)
         self.V = np.array([p.velocity for p in ps], float).reshape(P, 3)
         self.Om = np.array([p.angular_velocity for p in ps], float).reshape(P, 3)
@@ -484,11 +540,7 @@ class CoupledSimulation:
                 self.volume[k] = math.pi * r * r * p.length
                 self.dem_shapes.append(CylinderShape(r, p.length))
             elif p.shape == "library":
-                from ..dem.bodies import LevelSetShape
-                from .case import _grain_of
-
-                g = _grain_of(p, self._libs)
-                shp = LevelSetShape.from_library_grain(g)
+                shp = _library_shape(p, self._libs)
                 self.kind[k] = mp.LEVELSET
                 self.prm[k, 0] = len(ls_off)
                 sd = np.ascontiguousarray(shp.sdf, np.float64).reshape(-1)
@@ -499,6 +551,7 @@ class CoupledSimulation:
                 ls_org.append(np.asarray(shp.origin, float) / dx)
                 sp = np.asarray(shp.spacing, float)  # (dz, dy, dx)
                 ls_h.append(sp[::-1] / dx)
+                self.prm[k, 1] = _outer_radius(shp.sdf, ls_org[-1], ls_h[-1])
                 self.bound_lu[k] = shp.bound / dx
                 self.volume[k] = shp.volume
                 self.dem_shapes.append(shp)
@@ -648,11 +701,13 @@ class CoupledSimulation:
             else:
                 frozen = (np.all(Xl == self._map_X, axis=1)
                           & np.all((self.R == self._map_R).reshape(self.P, 9), axis=1))
-            nu, ncov, mcov = mp.map_particles_skip(self.owner, per, Xl, self.kind, self.prm, self.R, self.ls_sdf,
-                                                   self.ls_off, self.ls_shape, self.ls_org, self.ls_h, self.box,
-                                                   self.box_new, self.f, self.Ns, self._uncov, self._uncov_p,
-                                                   self._swapped(), *self._F_int, self._pcov, initial,
-                                                   frozen, self._map_dirty)
+            if initial or not self.map_skip:
+                self._ldirty[:] = True
+            nu, ncov, mcov = mp.map_particles_links(self.owner, per, Xl, self.kind, self.prm, self.R, self.ls_sdf,
+                                                    self.ls_off, self.ls_shape, self.ls_org, self.ls_h, self.box,
+                                                    self.box_new, self.f, self.Ns, self._uncov, self._uncov_p,
+                                                    self._swapped(), *self._F_int, self._pcov, initial,
+                                                    frozen, self._map_dirty, self._ldirty)
             self._map_X[:] = Xl
             self._map_R[:] = self.R
             if nu >= 0:
@@ -698,6 +753,21 @@ class CoupledSimulation:
             self.phase_times["refill"] += t2 - t1
         return nu
 
+    def _lk_alloc(self, counts):
+        """Link-list slots for ``counts`` links per particle (plus 25 % and 64); every list
+        is invalid until the particle's next scan."""
+        P = self.P
+        cap = (np.asarray(counts, np.int64) * 5) // 4 + 64 if P else np.zeros(0, np.int64)
+        self._lk_cap = cap
+        self._lk_off = (np.cumsum(cap) - cap).astype(np.int64)
+        self._lk_n = np.full(max(P, 1), -1, np.int64)
+        tot = int(cap.sum()) if P else 0
+        self._lk_ns = np.zeros(max(tot, 1), np.int64)
+        self._lk_nf = np.zeros(max(tot, 1), np.int64)
+        self._lk_q = np.zeros(max(tot, 1), np.int8)
+        self._lk_t = np.zeros(max(tot, 1), np.int32)
+        self._ldirty[:] = True
+
     def _parallel_particles(self):
         """Run the per-particle kernels in parallel? (several particles and enough links
         to pay for waking the threads: measured, a parallel region costs tens of us, far
@@ -725,6 +795,14 @@ class CoupledSimulation:
             dm = float(self._dmass[:self.P].sum())
             self.mass_links += dm
             self._dm_pending += dm
+        elif self.link_lists:
+            fn = lk.bounce_back_listed if self._parallel_particles() else lk.bounce_back_listed_serial
+            fn(self.owner, self.periodic.astype(np.int64), Xl, self.box, self.kind, self.prm, self.f, self.Ns,
+               self._swapped(), Vl, Oml, self.F_lu, self.T_lu, self._count, self._ldirty, self._lk_off,
+               self._lk_cap, self._lk_n, self._lk_ns, self._lk_nf, self._lk_q, self._lk_t)
+            if self.P and np.any((self._lk_n[:self.P] < 0) & (self._count[:self.P] > self._lk_cap)):
+                # some lists did not fit: room for every particle's links (+25 %), scanned next step
+                self._lk_alloc(self._count[:self.P])
         else:
             fn = ck.bounce_back if self._parallel_particles() else ck.bounce_back_serial
             fn(self.owner, self.periodic.astype(np.int64), Xl, self.box, self.kind, self.prm, self.f, self.Ns,
@@ -789,10 +867,21 @@ class CoupledSimulation:
             self.V[fr] = sim.velocities[fr]
             self.Om[fr] = sim.omegas[fr]
             self.Q[fr] = sim.quaternions[fr]
-        for k in np.flatnonzero(nonfree):
-            if self.motion[k] == "prescribed" and not self.hold[k]:
-                self.X[k] += self.V[k] * dt
-                self.Q[k] = _rotate_quaternion(self.Q[k], self.Om[k], dt)
+        mv = self._prescribed & ~self.hold
+        if mv.any():
+            # the prescribed particles (not held), vectorised (was a Python loop: ~0.3 ms per
+            # particle and LB step); the rotation as _rotate_quaternion, row by row
+            k = np.flatnonzero(mv)
+            self.X[k] += self.V[k] * dt
+            om = self.Om[k]
+            w = np.sqrt(np.sum(om * om, axis=1))
+            r = w != 0.0
+            if r.any():
+                kr, om, w = k[r], om[r], w[r]
+                h = 0.5 * w * dt
+                dq = np.concatenate([np.cos(h)[:, None], np.sin(h)[:, None] * om / w[:, None]], axis=1)
+                out = quat_multiply(dq, self.Q[kr])
+                self.Q[kr] = out / np.sqrt(np.sum(out * out, axis=1))[:, None]
         for a in range(3):
             if self.periodic[a]:
                 self.X[:, a] = np.mod(self.X[:, a], L[a])
@@ -1044,6 +1133,7 @@ class CoupledSimulation:
                 self.dem._skip_first = bool(int(d["dem_skip_first"]))
                 self.dem._forces_valid = True
         self._map_dirty[:] = True  # the owners were set from outside: map every particle next
+        self._ldirty[:] = True  # and scan their links
         ml = self.mass_links
         self._boundary()  # the links of the restored geometry (idempotent)
         self.mass_links, self._dm_pending = ml, 0.0  # (a repeated interpolated pass changes nothing)

@@ -16,7 +16,8 @@ crossing a periodic face is mapped on both sides); wall axes clip the box.
 
 Shape kinds (``kind``): 0 sphere (``prm[0]`` radius), 1 cylinder (``prm[0]`` radius,
 ``prm[1]`` half length, axis = body z), 2 level set (``prm[0]`` index into the level-set
-table ``ls_off/ls_shape/ls_org/ls_h`` of flattened body-frame signed distances).
+table ``ls_off/ls_shape/ls_org/ls_h`` of flattened body-frame signed distances; ``prm[1]``, when
+positive, an outer radius: no point farther from the centre is inside).
 """
 
 from __future__ import annotations
@@ -171,9 +172,41 @@ def _mark_dirty(ii, jj, kk, p, box, dims, periodic, dirty, X, kind, prm, R, ls_s
 
 
 @njit(cache=True)
+def _mark_links(ii, jj, kk, box, dims, periodic, ldirty):
+    """Mark ``ldirty[r]`` for every particle r whose box ``box[r]`` grown by one node holds node
+    (ii, jj, kk) (its owner changed: r's fluid-solid links may have changed)."""
+    for r in range(box.shape[0]):
+        if ldirty[r]:
+            continue
+        hit = True
+        for a in range(3):
+            c = ii if a == 0 else (jj if a == 1 else kk)
+            lo, hi, n = box[r, 2 * a] - 1, box[r, 2 * a + 1] + 1, dims[a]
+            if periodic[a]:
+                if hi - lo < n and (c - lo) % n >= hi - lo:
+                    hit = False
+                    break
+            elif c < lo or c >= hi:
+                hit = False
+                break
+        if hit:
+            ldirty[r] = True
+
+
+@njit(cache=True)
 def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
                        old_box, new_box, f, N, uncov, uncov_p, swapped, F0, F1, F2, pcov, full,
                        frozen, dirty):
+    """:func:`map_particles_links` without the link flags (``ldirty`` empty)."""
+    return map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
+                               old_box, new_box, f, N, uncov, uncov_p, swapped, F0, F1, F2, pcov, full,
+                               frozen, dirty, np.zeros(0, np.bool_))
+
+
+@njit(cache=True)
+def map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
+                        old_box, new_box, f, N, uncov, uncov_p, swapped, F0, F1, F2, pcov, full,
+                        frozen, dirty, ldirty):
     """Update ``owner`` for the particles' new positions.
 
     Visits, per particle, the union of its old and new bounding boxes.  A fluid node
@@ -198,6 +231,10 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
     carries over between calls (all True at the start and whenever ``owner`` is set from
     outside).
 
+    Link flags (``ldirty``, (P,) bool, or empty for none; :mod:`lbdem.coupling.links`): set for
+    every visited particle that is not ``frozen`` and, at every node whose owner changes, for
+    every particle whose ``new_box`` grown by one node holds it.
+
     Returns
     -------
     (n_uncovered, n_covered, covered_mass) ; ``n_uncovered = -1`` when ``uncov`` is too
@@ -212,10 +249,13 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
     lo = np.empty(3, np.int64)
     hi = np.empty(3, np.int64)
     dims = np.array([nx, ny, nz])
+    links = ldirty.shape[0] > 0
     for p in range(X.shape[0]):
         if frozen[p] and not dirty[p]:
             continue
         dirty[p] = False
+        if links and not frozen[p]:
+            ldirty[p] = True
         for a in range(3):
             n = dims[a]
             l0, h0 = old_box[p, 2 * a], old_box[p, 2 * a + 1]
@@ -244,6 +284,11 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
         # the old and the new sphere when the particle moved less than one node
         rin2 = (r - 2.0) * (r - 2.0) if r > 2.0 else -1.0
         rout2 = (r + 2.0) * (r + 2.0)
+        # a level set's outer radius prm[p, 1] (> 0 when known, lbdem.coupling.engine): no node
+        # farther from the centre is inside it at the new pose (exact: the trilinear value there
+        # is a convex combination of positive grid values)
+        lsr = prm[p, 1] if kind[p] == LEVELSET else 0.0
+        lsr2 = lsr * lsr
         for tk in range(hi[2] - lo[2]):
             kk = wk[tk]
             rz = lo[2] + tk + 0.5 - X[p, 2]
@@ -252,12 +297,14 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
                 ry = lo[1] + tj + 0.5 - X[p, 1]
                 base = (kk * ny + jj) * nx
                 ryz = ry * ry + rz * rz
-                if sph and ryz > rout2:
-                    # the row misses the sphere: only release what p still owns
+                if (sph and ryz > rout2) or (lsr > 0.0 and ryz > lsr2):
+                    # the row misses the sphere (the level set): only release what p still owns
                     for ti in range(hi[0] - lo[0]):
                         ii = wi[ti]
                         if owner[kk, jj, ii] == p:
                             owner[kk, jj, ii] = UNCOVERED
+                            if links:
+                                _mark_links(ii, jj, kk, new_box, dims, periodic, ldirty)
                             _mark_dirty(ii, jj, kk, p, new_box, dims, periodic, dirty, X, kind, prm, R, ls_sdf,
                                         ls_off, ls_shape, ls_org, ls_h)
                             if nu < cap:
@@ -289,6 +336,8 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
                         if o == p and d2 < rin2:
                             continue
                         ins = d2 < r * r
+                    elif lsr > 0.0 and rx * rx + ryz > lsr2:
+                        ins = False
                     else:
                         ins = inside(p, rx, ry, rz, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h)
                     if ins:
@@ -301,8 +350,12 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
                                 pcov[p, 2] += (1.0 + drho) * u0
                                 ncov += 1
                             owner[kk, jj, ii] = p
+                            if links:
+                                _mark_links(ii, jj, kk, new_box, dims, periodic, ldirty)
                     elif o == p:
                         owner[kk, jj, ii] = UNCOVERED
+                        if links:
+                            _mark_links(ii, jj, kk, new_box, dims, periodic, ldirty)
                         _mark_dirty(ii, jj, kk, p, new_box, dims, periodic, dirty, X, kind, prm, R, ls_sdf,
                                         ls_off, ls_shape, ls_org, ls_h)
                         if nu < cap:

@@ -243,6 +243,7 @@ class LatticeFluid:
         self.engine = None
         self.n = 0
         self._sub = 0
+        self._F_out = None  # the force (buoyancy included) returned on the DEM steps between LB steps
         self.F = np.zeros((0, 3))
         self.T = np.zeros((0, 3))
         self._holder = {}
@@ -396,6 +397,7 @@ class LatticeFluid:
         fi["lattice_max"] = [nx, ny, max(nz, fi["lattice_max"][2])]
         self.F = np.zeros((self.n, 3))
         self.T = np.zeros((self.n, 3))
+        self._F_out = None
 
     def _check_height(self, sim):
         """Grow the lattice now when a grain's top is within half the margin of its top
@@ -464,8 +466,13 @@ class LatticeFluid:
         self.lb_steps += 1
 
     def __call__(self, sim):
-        t0 = _time.perf_counter()
         n = sim.n
+        if n and n == self.n and self._F_out is not None and self._sub % self.n_sub:
+            # a DEM step between LB steps: the force of the last LB step, as returned then (the
+            # DEM only reads it; its time counts as DEM time: ~2 us, against ~40 us before)
+            self._sub += 1
+            return self._F_out, self.T
+        t0 = _time.perf_counter()
         if n == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
         if self.n_sub is None:
@@ -482,6 +489,7 @@ class LatticeFluid:
         sids = self._holder["sids"][:n]
         F = self.F.copy()
         F[:, 2] += self.rho_f * self.volume[sids] * self.g  # buoyancy: no hydrostatic pressure in the lattice
+        self._F_out = F
         self.t_coupling += _time.perf_counter() - t0
         self._update_info(sim)
         return F, self.T
@@ -529,6 +537,7 @@ class LatticeFluid:
                 setattr(self, k, int(g.attrs[k]))
         self.F = np.array(g["F"][()], float)
         self.T = np.array(g["T"][()], float)
+        self._F_out = None
 
     def finish(self, sim):
         """Bring ``info`` up to date at the end of the run (it is refreshed only every
