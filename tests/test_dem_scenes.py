@@ -121,6 +121,31 @@ def test_insertion_sites_never_overlap_and_fit_container():
     assert pos2[:, 2].min() - 0.5e-3 >= pos[:, 2].max() + 0.5e-3 - 1e-12  # above the bed top
 
 
+def test_periodic_box_layer_holds_as_many_sites_as_the_bounding_spheres_allow():
+    """Issue 10: the seed sand's 6 d periodic box (1.7375 mm) with groups of bounding
+    radius 0.35 mm: 2 x 2 sites a layer (spacing 2 r_b (1 + gap), a random shift of the
+    row, jitter only within the slack), not one (the jitter used to widen the spacing to
+    2.7 r_b: a ten-layer column); no two bounding spheres meet across the period."""
+    from lbdem.dem.insertion import lattice_sites
+
+    L, rb, gap = 1.7375e-3, 0.35e-3, 0.1
+    box = {"kind": "box", "lo": [0, 0, 0], "hi": [L, L, np.inf], "periodic": [True, True, False]}
+    xs = []
+    for seed in range(5):
+        p = lattice_sites(box, rb, 0.0, 10, gap=gap, jitter=0.25, rng=np.random.default_rng(seed))
+        assert len(p) == 12  # 3 layers of 2 x 2
+        d = p[:, None, :] - p[None, :, :]
+        d[..., :2] -= L * np.round(d[..., :2] / L)  # nearest periodic image
+        r = np.sqrt((d**2).sum(-1))
+        np.fill_diagonal(r, np.inf)
+        assert r.min() >= 2 * rb * (1 + gap) * (1 - 1e-12)
+        s_z = 2 * rb * (1 + gap) + 2 * 0.25 * rb
+        assert p[:10, 2].max() - p[:10, 2].min() <= 2 * s_z + 2 * 0.25 * rb  # ten grains in 3 layers
+        assert np.all((p[:, :2] >= 0) & (p[:, :2] < L))
+        xs.append(np.sort(p[:, 0])[0])
+    assert np.ptp(xs) > 0.05 * L  # the row is shifted at random, not fixed at the cell centres
+
+
 def test_rain_of_mixed_sizes_is_layered_by_the_grains_in_each_layer():
     """Regression (issue 11, user stack): one merged segment of 2.5 x the others' bounding
     radius spaced the whole rain for itself (5 sites a layer in a 10 d cylinder instead of

@@ -26,7 +26,13 @@ Modes
 Non-overlap of inserted grains is guaranteed geometrically: candidate sites are a
 lattice of spacing ``2 r_b (1 + gap) + 2 j`` (``r_b`` the largest bounding radius,
 ``j`` the jitter amplitude), so two bounding spheres never intersect; sites are
-chosen at random and jittered by up to ``j`` in each direction.
+chosen at random and jittered by up to ``j`` in each direction.  Along a periodic
+side the spacing is ``2 r_b (1 + gap)`` (as many sites as fit), the row is shifted by
+a random fraction of it and each site jittered only by the slack left: a group of ten
+grains of bounding radius 0.35-0.39 mm in a 1.74 mm periodic box (the seed study's
+sand, 6 mean diameters) gets 2 x 2 sites a layer instead of one, i.e. three layers
+instead of ten (issue 10: the ten-layer column, ~9 mm tall, cost ~0.35 s of settling a
+group in water and a lattice that tall in the fluid scene).
 """
 
 from __future__ import annotations
@@ -75,11 +81,18 @@ def lattice_sites(container, r_b, z_lo, n_min, *, gap=0.1, jitter=0.25, rng=None
     hi = np.asarray(container["hi"], float)
     per = np.asarray(container.get("periodic", (False, False, False)), bool)
     axes = []
+    jit = np.array([j, j, j])
     for a in range(2):
         L = hi[a] - lo[a]
         if per[a]:
-            n = max(1, int(math.floor(L / s)))
-            axes.append(lo[a] + (np.arange(n) + 0.5) * (L / n))
+            # a periodic side: sites spaced for the bounding spheres only, the whole row
+            # shifted by a random fraction of its spacing (every position is equally
+            # likely, as a jitter would make it), each site jittered only by the slack
+            # the spacing leaves, so that no two bounding spheres meet across the period
+            s_a = 2.0 * r_b * (1.0 + gap)
+            n = max(1, int(math.floor(L / s_a)))
+            jit[a] = min(j, 0.5 * (L / n - s_a)) if n > 1 else j
+            axes.append(lo[a] + (np.arange(n) + 0.5 + rng.random()) * (L / n))
         else:
             inner = L - 2.0 * (r_b + j)
             n = int(math.floor(inner / s)) + 1 if inner >= 0 else 0
@@ -116,7 +129,7 @@ def lattice_sites(container, r_b, z_lo, n_min, *, gap=0.1, jitter=0.25, rng=None
             f"{n_min} grains do not fit between z = {z_lo:g} and {z_max:g} m "
             f"({per_layer} per layer): make the container taller or the groups smaller")
     pts = np.concatenate([np.stack([X, Y, np.full_like(X, z)], 1) for z in zs])
-    pts = pts + rng.uniform(-j, j, pts.shape)
+    pts = pts + rng.uniform(-1.0, 1.0, pts.shape) * jit
     if per.any():
         for a in range(3):
             if per[a]:
