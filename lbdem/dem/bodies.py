@@ -534,6 +534,13 @@ class LevelSetShape(_Shape):
         ``centroid + R(orientation) p``, where the lab sdf is interpolated
         trilinearly.  Points outside the lab grid take the nearest lab grid value
         plus their distance to the grid (an upper bound of the distance, positive).
+        Trilinear interpolation cuts a convex surface inwards by ``h^2 / 12 lap(phi)``
+        on average (a sphere: ``h^2 / (6 R)``), here twice (the resampling, then the
+        contact search and ``lbdem.voxelise`` reading the body grid: a sphere of radius
+        4 voxels keeps 94 % of its volume, 8.3 voxels 98.5 %), so the body grid is
+        shifted by the constant (at most 0.1 h) that gives its trilinear solid the
+        grain's ``volume``, the volume its mass is computed with
+        (:func:`lbdem.grains.trilinear_level_shift`).
         Moments are checked against the resampled solid (a factor of more than 1.5
         off means they are not per unit density, and raises InputError).
         """
@@ -582,8 +589,8 @@ class LevelSetShape(_Shape):
         ex = np.maximum(0, np.maximum(-cx, cx - (shp[2] - 1))) * dx
         outside = np.sqrt(ex * ex + ey * ey + ez * ez)
         vals = np.where(outside > 0, np.maximum(vals, 0) + outside, vals)
-        sdf_body = vals.reshape(Z.shape).astype(np.float32)
-        # check moments against the resampled solid
+        sdf_body = vals.reshape(Z.shape)
+        # check moments against the resampled solid (before the volume shift below)
         inside = sdf_body < 0
         if inside.sum() >= 8:
             cell = h**3
@@ -599,6 +606,9 @@ class LevelSetShape(_Shape):
                 raise InputError(
                     f"library grain moments {moments} disagree with the grain's sdf ({mom_grid}); "
                     "they must be per unit density (m^5), ascending, about the principal axes")
+        from ..grains import trilinear_level_shift
+
+        sdf_body = (sdf_body - trilinear_level_shift(sdf_body, volume / h**3, 0.1 * h)).astype(np.float32)
         return cls(sdf_body, (h, h, h), lo, nodes, volume, moments)
 
 
