@@ -260,6 +260,11 @@ FIT_TOL = 0.12
 #: fraction of the mask's voxel count, else the nearest end of that range (the issue's
 #: 1 % less 0.1 % for the sampling of the volume, ``VOLUME_SUB``)
 VOLUME_TOL = 0.009
+#: voxels of the DEM's body grid (:meth:`lbdem.dem.bodies.LevelSetShape.from_library_grain`)
+#: beyond the surface nodes' box; :func:`build_library` makes each lab grid cover that
+#: body grid, rotated, so that the resampling stays inside the library's sdf (defined here,
+#: below the DEM, which imports it: the library does not import the DEM)
+BODY_GRID_PAD = 3
 #: samples per voxel and axis of the level set's volume (:func:`level_set_volume`, the
 #: volume shift; 6^3: within 0.02 % of 10^3 for spheres of radius 4-16 voxels)
 VOLUME_SUB = 6
@@ -1047,8 +1052,6 @@ def _grid_bounds(labels, gid, bbox, pad, vs, img_origin, centroid, R):
     nodes in the body frame plus ``BODY_GRID_PAD`` voxels, rotated into the lab frame),
     so that the DEM resamples the smooth sdf everywhere instead of extending it beyond
     the grid by "nearest value + distance" (whose gradient bound is ~sqrt(2))."""
-    from .dem.bodies import BODY_GRID_PAD
-
     lo = np.asarray(bbox[:3]) - pad
     hi = np.asarray(bbox[3:]) + pad
     b0, b1 = np.asarray(bbox[:3]), np.asarray(bbox[3:])

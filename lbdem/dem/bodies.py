@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, ParameterError
+from ..grains import BODY_GRID_PAD, trilinear_level_shift  # noqa: F401  (BODY_GRID_PAD re-exported)
 from ..rotations import quat_to_matrix, random_quaternions  # noqa: F401  (re-exported by lbdem.dem)
 from .records import DictView, ShapeTable
 
@@ -606,8 +607,6 @@ class LevelSetShape(_Shape):
                 raise InputError(
                     f"library grain moments {moments} disagree with the grain's sdf ({mom_grid}); "
                     "they must be per unit density (m^5), ascending, about the principal axes")
-        from ..grains import trilinear_level_shift
-
         sdf_body = (sdf_body - trilinear_level_shift(sdf_body, volume / h**3, 0.1 * h)).astype(np.float32)
         return cls(sdf_body, (h, h, h), lo, nodes, volume, moments)
 
@@ -842,10 +841,6 @@ def _trilinear_lipschitz(f, spacing):
     return float(np.sqrt(np.max(tot[ext]))) * 1.0001 + 1e-9
 
 
-#: voxels of the body grid of :meth:`LevelSetShape.from_library_grain` beyond the
-#: surface nodes' box (``lbdem.grains.build_library`` makes each lab grid cover that
-#: body grid, rotated, so that the resampling stays inside the library's sdf)
-BODY_GRID_PAD = 3
 #: largest number of surface nodes in one narrow-phase cluster
 CLUSTER_NODES = 8
 #: clusters per super-cluster (the first level of the narrow-phase rejection)
