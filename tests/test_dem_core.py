@@ -332,6 +332,35 @@ def test_add_in_groups_keeps_history_and_indices():
     assert sim.n == 3 and sim.positions.shape == (3, 3)
 
 
+def test_body_grid_of_a_small_sphere_holds_its_volume():
+    """Session 8 (issue 13): the body grid is shifted so that its trilinear solid holds
+    the grain's volume; two trilinear passes (resampling, then the contact search) left a
+    sphere of radius 4 voxels with ~0.93 of 4/3 pi R^3.  Reference: the exact ball."""
+    from lbdem.grains import trilinear_volume
+
+    h, R, n = 1e-4, 4e-4, 20
+    c = np.array([1.0e-3, 1.0e-3, 1.0e-3]) + 0.3 * h
+    origin = c - (n // 2) * h
+    zz, yy, xx = np.meshgrid(*(origin[k] + h * np.arange(n) for k in (2, 1, 0)), indexing="ij")
+    sdf_lab = (np.sqrt((xx - c[0]) ** 2 + (yy - c[1]) ** 2 + (zz - c[2]) ** 2) - R).astype(np.float32)
+    ref = LevelSetShape.ellipsoid(np.array([R, R, R]), spacing=h, n_nodes=200)
+    V = 4.0 / 3.0 * np.pi * R**3
+    grain = {"mask": sdf_lab < 0, "sdf": sdf_lab, "origin": origin, "spacing": np.array([h, h, h]),
+             "nodes": ref.nodes, "volume": V, "centroid": c, "moments": ref.moments,
+             "orientation": np.array([1.0, 0.0, 0.0, 0.0])}
+    shape = LevelSetShape.from_library_grain(grain)
+    hb = float(shape.spacing[0])
+    v_body = trilinear_volume(np.asarray(shape.sdf, float)) * hb**3
+    assert abs(v_body / V - 1) < 0.005, v_body / V
+    # the shift is a small constant: the body sdf stays within 0.15 voxel of the true distance
+    nz, ny, nx = shape.sdf.shape
+    zz, yy, xx = np.meshgrid(*(shape.origin[k] + shape.spacing[2 - k] * np.arange(m)
+                               for k, m in zip((2, 1, 0), (nz, ny, nx))), indexing="ij")
+    exact = np.sqrt(xx**2 + yy**2 + zz**2) - R
+    near = np.abs(exact) < 2 * hb
+    assert np.max(np.abs(shape.sdf[near] - exact[near])) < 0.15 * hb
+
+
 def test_library_grain_resampled_into_body_frame():
     # an ellipsoid stored in the lab frame (rotated, off-centre) as library.h5 does
     a = np.array([1.2e-3, 0.8e-3, 0.5e-3])
