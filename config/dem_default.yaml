@@ -38,6 +38,10 @@ stop:
   rest_window: 2.0           # both must hold this long, in sqrt(d / g)
 output:
   interval: 0.05             # s between trajectory frames in packing.h5 (0 = final state only)
+sleep:                         # resting grains deep in the bed held fixed until the end (lbdem/dem/sleep.py)
+  depth: null                # mean diameters below the lowest moving grain; null = off
+  speed: 0.05                # slow below this, in sqrt(g d)
+  window: 2.0                # slow for this long, in sqrt(d / g)
 plug:
   superficial_velocity: null # m/s upward; null = u_over_umf * u_mf (Wen & Yu)
   u_over_umf: 0.5

@@ -11,7 +11,8 @@ Simulation      bodies + container + material; ``add``, ``step``, ``run``
 Modules: :mod:`.bodies` (shapes, mass properties, material, default stiffness),
 :mod:`.contact` (numba contact laws and narrow phase), :mod:`.broadphase` (cell
 lists), :mod:`.integrate` (velocity Verlet, rigid-body rotation), :mod:`.walls`
-(containers), :mod:`.simulation` (the Simulation class).
+(containers), :mod:`.simulation` (the Simulation class), :mod:`.sleep` (resting grains
+deep in a growing bed held fixed).
 """
 
 from .bodies import CylinderShape, LevelSetShape, Material, SphereShape, quat_to_matrix, random_quaternions

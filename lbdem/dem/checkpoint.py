@@ -15,6 +15,7 @@ frames              the trajectory frames recorded so far
 forces              the scene's external forces where they hold a state: the fluid scene's
                     lattice (populations, the coupled engine's particle state and force
                     history, the DEM substep counter; ``LatticeFluid.save_state``)
+sleep               the sleeping grains and their slow timers (:mod:`lbdem.dem.sleep`)
 fingerprint         SHA-1 of the source, the scene and every setting (a checkpoint of
                     another run is refused with one line)
 ==================  =====================================================================
@@ -73,8 +74,8 @@ def fingerprint(source, scene, cfg):
 class SceneCheckpoint:
     """Saves a scene's state every ``every`` seconds (:meth:`maybe_save`); see the module docstring."""
 
-    def __init__(self, path, every, fp, forces=None):
-        self.path, self.every, self.fp, self.forces = Path(path), float(every), fp, forces
+    def __init__(self, path, every, fp, forces=None, sleep=None):
+        self.path, self.every, self.fp, self.forces, self.sleep = Path(path), float(every), fp, forces, sleep
         self.t_last = time.perf_counter()
 
     def maybe_save(self, sim, ins, rng, frames, loop):
@@ -84,7 +85,7 @@ class SceneCheckpoint:
 
     def save_now(self, sim, ins, rng, frames, loop):
         """Save the state now (also on the way out of an interrupted run)."""
-        save(self.path, self.fp, sim, ins, rng, frames, loop, forces=self.forces)
+        save(self.path, self.fp, sim, ins, rng, frames, loop, forces=self.forces, sleep=self.sleep)
         self.t_last = time.perf_counter()
 
     def finish(self):
@@ -92,12 +93,13 @@ class SceneCheckpoint:
         self.path.unlink(missing_ok=True)
 
 
-def start(checkpoint, every, resume, source, scene, cfg, sim, ins, rng, frames, loop, forces=None):
+def start(checkpoint, every, resume, source, scene, cfg, sim, ins, rng, frames, loop, forces=None, sleep=None):
     """Set up checkpoints for a scene run; restore the state when resuming.
 
     ``forces`` (the scene's external forces) is saved and restored with the bodies when
     it has ``save_state(h5group)`` / ``load_state(h5group, sim)`` (the LBM fluid of the
     fluid scene: its lattice); a stateless one (gravity only, plug flow) needs neither.
+    ``sleep`` (the scene's :class:`lbdem.dem.sleep.Sleeper`) likewise, when enabled.
 
     Returns
     -------
@@ -111,13 +113,14 @@ def start(checkpoint, every, resume, source, scene, cfg, sim, ins, rng, frames, 
         return None, loop
     if every is not None and not (float(every) > 0):
         raise ParameterError(f"checkpoint_every={every} s must be > 0")
-    ck = SceneCheckpoint(checkpoint, 600.0 if every is None else every, fingerprint(source, scene, cfg), forces)
+    ck = SceneCheckpoint(checkpoint, 600.0 if every is None else every, fingerprint(source, scene, cfg), forces,
+                         sleep)
     if resume and ck.path.exists():
-        loop = restore(ck.path, ck.fp, sim, ins, rng, frames, forces=forces)
+        loop = restore(ck.path, ck.fp, sim, ins, rng, frames, forces=forces, sleep=sleep)
     return ck, loop
 
 
-def save(path, fp, sim, ins, rng, frames, loop, forces=None):
+def save(path, fp, sim, ins, rng, frames, loop, forces=None, sleep=None):
     """Write the scene state atomically (see the module docstring)."""
     import h5py
 
@@ -144,10 +147,12 @@ def save(path, fp, sim, ins, rng, frames, loop, forces=None):
                 g.create_dataset(k, data=np.asarray(frames[k]))
         if hasattr(forces, "save_state"):
             forces.save_state(f.create_group("forces"))
+        if getattr(sleep, "enabled", False):
+            sleep.save_state(f.create_group("sleep"), sim)
     return Path(path)
 
 
-def restore(path, fp, sim, ins, rng, frames, forces=None):
+def restore(path, fp, sim, ins, rng, frames, forces=None, sleep=None):
     """Put the checkpoint's state into ``sim``, ``ins``, ``rng`` and ``frames``; return the loop values."""
     import h5py
 
@@ -173,6 +178,8 @@ def restore(path, fp, sim, ins, rng, frames, forces=None):
                 raise InputError(f"{p}: this checkpoint holds no state of the scene's fluid; delete it or "
                                  "run without --resume")
             forces.load_state(f["forces"], sim)
+        if getattr(sleep, "enabled", False) and "sleep" in f:
+            sleep.load_state(f["sleep"], sim)
     if st.get("threads") is not None:
         sim.threads = st["threads"]
     if isinstance(getattr(sim, "stats", None), dict):

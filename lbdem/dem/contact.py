@@ -1334,8 +1334,9 @@ def pair_forces(bodies, pairs, frame, params, shapes):
     Parameters
     ----------
     bodies : Bodies
-        Reads ``pos``, ``vel``, ``omega``, ``quat``, ``sid``, ``mass``; adds node
-        evaluations to ``node_evals[i]``.
+        Reads ``pos``, ``vel``, ``omega``, ``quat``, ``sid``, ``mass``, ``asleep`` (a
+        pair of two asleep bodies is skipped, its state kept); adds node evaluations to
+        ``node_evals[i]``.
     pairs : Pairs
         Writes per pair: ``force`` on i, ``torque_i``, ``torque_j``, ``overlap``,
         ``energy``; updates ``hist`` and ``flag``.
@@ -1350,6 +1351,7 @@ def pair_forces(bodies, pairs, frame, params, shapes):
     sid = bodies.sid
     mass = bodies.mass
     nev = bodies.node_evals
+    asleep = bodies.asleep
     start = pairs.start
     pj = pairs.pj
     hist = pairs.hist
@@ -1376,8 +1378,11 @@ def pair_forces(bodies, pairs, frame, params, shapes):
         cnt = 0
         xj = scratch[i, 0:3]
         m2 = scratch[i, 3:15]
+        sleep_i = asleep[i]
         for p in range(start[i], start[i + 1]):
             j = pj[p]
+            if sleep_i and asleep[j]:
+                continue  # both held fixed: the pair's state is kept as it was
             sj = sid[j]
             ex = min_image(x[j, 0] - xi[0], length[0], periodic[0])
             ey = min_image(x[j, 1] - xi[1], length[1], periodic[1])

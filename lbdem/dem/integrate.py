@@ -157,7 +157,15 @@ def first_half(bodies, frame, params):
     g0, g1, g2 = params.gx, params.gy, params.gz
     disp2 = np.zeros(N)
     work = 0.0
+    asleep = bodies.asleep
     for i in prange(N):
+        if asleep[i]:  # held fixed: not moved (its displacement since the list build still counts)
+            dd = 0.0
+            for a in range(3):
+                e = min_image(x[i, a] - xref[i, a], length[a], periodic[a])
+                dd += e * e
+            disp2[i] = dd
+            continue
         im = 0.5 * dt / mass[i]
         for a in range(3):
             v[i, a] += im * F[i, a]
@@ -211,9 +219,15 @@ def second_half(bodies, pairs, walls, params, shapes):
     N = x.shape[0]
     dt = params.dt
     g0, g1, g2 = params.gx, params.gy, params.gz
+    asleep = bodies.asleep
     scratch = np.empty((N, 6))
     nbad = 0
     for a in prange(N):
+        if asleep[a]:  # held fixed: no forces summed, no kick
+            for c in range(3):
+                F[a, c] = 0.0
+                T[a, c] = 0.0
+            continue
         fx = mass[a] * g0 + Fext[a, 0]
         fy = mass[a] * g1 + Fext[a, 1]
         fz = mass[a] * g2 + Fext[a, 2]

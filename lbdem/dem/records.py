@@ -97,6 +97,7 @@ Bodies = namedtuple("Bodies", [
     "node_evals",  # int64 (N,) contact-node evaluations (statistics)
     "f_ext",      # (N, 3) external force of the step, N
     "t_ext",      # (N, 3) external torque of the step, N m
+    "asleep",     # bool (N,): held fixed (not moved, no forces summed; lbdem.dem.sleep)
 ])
 Bodies.__doc__ = """Body state and the external loads of a step.
 
@@ -104,7 +105,8 @@ Fields: ``pos``, ``vel``, ``ang_mom_b`` (body frame), ``quat`` ((w, x, y, z) bod
 lab), ``omega`` (lab), ``force``, ``torque`` (last evaluation), ``mass``, ``inertia``
 (principal), ``iso`` (isotropic inertia), ``sid`` (shape index), ``pos_ref``
 (positions at the last pair-list build), ``node_evals`` (statistics), ``f_ext``,
-``t_ext`` (external loads, constant over the step).  SI units.
+``t_ext`` (external loads, constant over the step), ``asleep`` (bodies held fixed:
+:mod:`lbdem.dem.sleep`).  SI units.
 """
 
 Pairs = namedtuple("Pairs", [

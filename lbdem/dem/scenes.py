@@ -37,6 +37,12 @@ Stop criterion (after the last grain is in)
     without rolling resistance never stops, and holds the stricter 1 mm/s off for
     ever), 2 ``sqrt(d / g)`` (20 ms).
 
+Sleeping grains (``sleep.depth``, off by default)
+    Resting grains more than ``depth`` mean diameters below the lowest moving grain are
+    held fixed while the groups are poured and woken for the final rest test
+    (:mod:`lbdem.dem.sleep`; the packing's ``settings["sleep"]`` says how many
+    grain-steps slept).
+
 Stability
     The engine's guard (:meth:`lbdem.dem.Simulation.check_stability`: energy growth
     beyond the work of gravity and the external forces, or NaN) raises
@@ -110,6 +116,11 @@ DEFAULTS = {
         "rest_window": 2.0,          # both must hold this long, in sqrt(d / g)
     },
     "output": {"interval": 0.05},    # s between trajectory frames (0 = final state only)
+    "sleep": {                       # resting grains deep in the bed held fixed (lbdem/dem/sleep.py)
+        "depth": None,               # mean diameters below the lowest moving grain; None = off
+        "speed": 0.05,               # slow below this, in sqrt(g d)
+        "window": 2.0,               # slow for this long, in sqrt(d / g)
+    },
     "plug": {
         "superficial_velocity": None,  # m/s upward; None = u_over_umf * u_mf
         "u_over_umf": 0.5,
@@ -464,6 +475,8 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True, 
     forces = sc.forces
     if forces is not None:
         sim.external = forces
+    from .sleep import Sleeper
+    sleeper = Sleeper(cfg["sleep"], d_mean, g, bound=lambda s_: s_.shape_table.sbound[s_.shape_ids])
     chunk = max(1, int(round(sc.stop.check_interval / dt)))
     out_int = float(cfg["output"]["interval"] or 0.0)
     N = len(ins.shape_ids)
@@ -491,7 +504,7 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True, 
 
     ck, (next_frame, rest_since, steps, n_sep) = _ck.start(
         checkpoint, checkpoint_every, resume, source, scene, cfg, sim, ins, rng, frames,
-        (next_frame, rest_since, steps, n_sep), forces=forces)
+        (next_frame, rest_since, steps, n_sep), forces=forces, sleep=sleeper)
     from ..errors import InterruptedRun, deferred_signals
 
     try:
@@ -525,6 +538,7 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True, 
                 sim.step(chunk)
                 steps += chunk
                 t = float(sim.time)
+                sleeper.update(sim, t, chunk)
                 pos = np.asarray(sim.positions)
                 vel = np.asarray(sim.velocities)
                 ke = float(sim.kinetic_energy())
@@ -534,6 +548,9 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True, 
                 vmax = float(np.max(np.linalg.norm(vel, axis=1))) if len(vel) else 0.0
                 prog.update(steps, grains=len(pos), t_s=t, ke_per_grain=ke / max(len(pos), 1), vmax=vmax)
                 if ins.done and t >= sc.stop.min_time and ke / max(len(pos), 1) < ke_tol and vmax < v_tol:
+                    if sleeper.wake_all(sim, t):  # the rest test of the whole bed, every grain awake
+                        rest_since = None
+                        continue
                     if rest_since is None:
                         rest_since = t
                     if t - rest_since >= rest_for - 1e-12:
@@ -579,6 +596,7 @@ def run_scene(source, scene="vacuum", config=None, *, seed=None, progress=True, 
         "contact_duration_s": float(getattr(sim, "contact_duration", float("nan"))),
         "contact_duration_central_s": float(getattr(sim, "contact_duration_central", float("nan"))),
         "stiffness_text": _stiffness_text(sim, cfg),
+        "sleep": sleeper.info(sim),
         **(_final_info(sc, sim)),
     }
     if n_sep:

@@ -251,6 +251,7 @@ class Simulation:
         self._sid = np.zeros(N, np.int64)
         self._xref = np.zeros((N, 3))
         self._nev = np.zeros(N, np.int64)
+        self._asleep = np.zeros(N, np.bool_)
         W = self._nwall
         self._whist = np.zeros((N * W, HIST))
         self._wflag = np.zeros(N * W, np.int8)
@@ -331,7 +332,8 @@ class Simulation:
                 pos[:, a] = self._lo[a] + np.mod(pos[:, a] - self._lo[a], self._length[a])
         N0 = self.n
         old = {k: getattr(self, k) for k in ("_x", "_v", "_Lb", "_q", "_w", "_F", "_T", "_mass", "_inertia",
-                                              "_iso", "_sid", "_xref", "_nev", "_whist", "_wflag", "_wdelta", "_wE")}
+                                              "_iso", "_sid", "_xref", "_nev", "_asleep", "_whist", "_wflag", "_wdelta",
+                                              "_wE")}
         pairs = self._pairs()
         self._alloc(N0 + n)
         for k, arr in old.items():
@@ -414,6 +416,36 @@ class Simulation:
         return self._sid
 
     @property
+    def asleep(self):
+        """Bodies held fixed (bool (N,), read-only copy; set with :meth:`set_asleep`)."""
+        return self._asleep.copy()
+
+    def set_asleep(self, mask):
+        """Hold bodies fixed ("asleep") or release them (:mod:`lbdem.dem.sleep`).
+
+        An asleep body is not moved and its velocity and angular velocity are zero; the
+        forces between two asleep bodies and on an asleep body from the walls are not
+        evaluated (their contact history is kept); an awake body in contact with an
+        asleep one feels the full contact force, as from a fixed body.  Changing the set
+        restarts the energy balance of the stability check.
+
+        Parameters
+        ----------
+        mask : (N,) bool
+        """
+        m = np.asarray(mask, bool).reshape(-1)
+        if m.shape != (self.n,):
+            raise ParameterError(f"asleep mask must have {self.n} entries, got {m.shape}")
+        if np.array_equal(m, self._asleep):
+            return
+        self._asleep[:] = m
+        self._v[m] = 0.0
+        self._w[m] = 0.0
+        self._Lb[m] = 0.0
+        self._forces_valid = False
+        self._reset_energy_baseline()
+
+    @property
     def masses(self):
         """Masses (N,), kg."""
         return self._mass
@@ -493,7 +525,7 @@ class Simulation:
         """The body state as a :class:`~lbdem.dem.records.Bodies` record (views)."""
         return Bodies(pos=self._x, vel=self._v, ang_mom_b=self._Lb, quat=self._q, omega=self._w, force=self._F,
                       torque=self._T, mass=self._mass, inertia=self._inertia, iso=self._iso, sid=self._sid,
-                      pos_ref=self._xref, node_evals=self._nev, f_ext=Fext, t_ext=Text)
+                      pos_ref=self._xref, node_evals=self._nev, f_ext=Fext, t_ext=Text, asleep=self._asleep)
 
     def _pairs(self):
         """The pair list and its contact state as a :class:`~lbdem.dem.records.Pairs` record."""
