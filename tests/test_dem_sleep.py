@@ -114,3 +114,26 @@ def test_pour_with_sleeping_bulk_ends_awake_at_rest_like_the_full_pour():
     # measured 0.610 / 0.620 (seed 3), 0.615 / 0.611 (seed 4): the seed-to-seed scatter
     assert a == pytest.approx(b, abs=0.02)
     assert 0.5 < a < 0.66  # a random pour of spheres
+
+
+@pytest.mark.slow
+def test_sleeping_state_is_checkpointed_and_resumed(tmp_path):
+    import h5py
+
+    from lbdem.pack import pack
+    from lbdem.packing import ParticleSource
+
+    src = ParticleSource([{"kind": "sphere", "radius": D / 2}], np.array([120]), RHO)
+    cfg = {"container": {"kind": "box", "size": [4 * D, 4 * D], "periodic_lateral": True},
+           "insertion": {"group_size": 10, "rest_speed": 0.3}, "output": {"interval": 0.0},
+           "stop": {"t_max": 0.5}, "sleep": {"depth": 1.0}, "seed": 3}
+    ck = tmp_path / "p.h5.ckpt.h5"
+    pack(src, "vacuum", cfg, progress=False, checkpoint=ck, checkpoint_every=1e-9)  # "killed" at t = 0.5 s
+    with h5py.File(ck) as f:
+        n_asleep = int(f["sleep/asleep"][()].sum())
+        steps0 = int(f["sleep"].attrs["asleep_steps"])
+        assert 0 < n_asleep < f["position"].shape[0] < 120
+    res = pack(src, "vacuum", {**cfg, "stop": {"t_max": 3.0}}, progress=False, checkpoint=ck, resume=True)
+    s = res.settings["sleep"]
+    assert res.settings["stop_reason"] == "at rest" and res.n_particles == 120
+    assert s["asleep_grain_steps"] > steps0 and s["woken_at_s"] is not None
