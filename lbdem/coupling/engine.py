@@ -242,6 +242,11 @@ class CoupledSimulation:
         numba threads (default: numba's setting).
     progress : bool
         Progress on stderr during :meth:`run`.
+    static : (nz, ny, nx) bool array, optional
+        Extra fixed solid nodes (``[z, y, x]``, the lattice's shape): like the nodes outside
+        a ``domain.cylinder``, static walls with half-way bounce-back in the stream table,
+        outside the particle links and the mapping (the packing's sleeping grains,
+        :mod:`lbdem.dem.fluid_scene`).
 
     Attributes
     ----------
@@ -278,9 +283,10 @@ class CoupledSimulation:
     #: add the momentum of covered minus uncovered nodes to the particle force
     cover_momentum = False
 
-    def __init__(self, case, *, threads=None, progress=True):
+    def __init__(self, case, *, threads=None, progress=True, static=None):
         t0 = _time.perf_counter()
         self.case = case
+        self._static_extra = static
         self.progress = progress
         if threads is not None and int(threads) < 1:
             raise ParameterError(f"threads={threads} must be >= 1")
@@ -356,7 +362,7 @@ class CoupledSimulation:
         pos = np.flatnonzero(idmap.reshape(-1) >= 0).astype(np.int64)
         # a cylinder wall: the nodes outside it stay in the (dense) node numbering but are
         # missing neighbours in the stream table, so the fluid bounces back at them half-way
-        static = self._outside_cylinder()
+        static = self._static_nodes()
         if static is not None:
             idmap[pad[0]:pad[0] + nz, pad[1]:pad[1] + ny, pad[2]:pad[2] + nx][static] = -1
         # row stride of the distributions: N plus a pad, so that the 19 rows do not start at
@@ -440,6 +446,19 @@ class CoupledSimulation:
         self.setup_s = _time.perf_counter() - t0
 
     # ------------------------------------------------------------------ setup
+    def _static_nodes(self):
+        """(nz, ny, nx) bool of the static wall nodes (outside ``domain.cylinder``, or given as
+        ``static``), None without any."""
+        cyl = self._outside_cylinder()
+        ext = self._static_extra
+        if ext is None:
+            return cyl
+        ext = np.asarray(ext, bool)
+        if ext.shape != tuple(self.dims):
+            raise ParameterError(f"{self.case.source}: static mask of shape {ext.shape}; the lattice is "
+                                 f"{tuple(self.dims)} ([z, y, x])")
+        return ext if cyl is None else (ext | cyl)
+
     def _outside_cylinder(self):
         """(nz, ny, nx) bool of the node centres outside ``domain.cylinder`` (None without one)."""
         R = self.case.domain.cylinder_radius

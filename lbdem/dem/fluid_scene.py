@@ -45,6 +45,18 @@ fluid from a vacuum pack (251 LB steps, moving up to 0.17 d): 62 % held, positio
 windows of 40 LB steps alternating 0 / 0.01 later in the same run (79 % held): median mapping
 57.4 -> 11.7 ms per LB step, boundary unchanged (the links are still rebuilt every step).
 
+Sleeping grains (``sleep.depth``, :mod:`lbdem.dem.sleep`): a grain the DEM holds fixed deep
+in the bed is at rest where the engine last mapped it.  At the next rebuild (a group
+insertion, the lattice growing) its solid nodes -- the old engine's mapping -- become static
+nodes of the new engine's stream table (``CoupledSimulation(static=...)``: half-way bounce-back,
+as the nodes outside a cylinder container) and it leaves the engine's particles: no links, no
+mapping, no force (the DEM does not move it).  Half-way bounce-back on a node at rest is what
+the moving links give a particle at rest, so the fluid is unchanged: the awake grains' forces
+and paths are bit for bit those with the sleepers kept as particles at rest
+(tests/test_fluid_scene_sleep.py).  When the DEM wakes the bed for the final rest test the next
+LB step rebuilds the engine with every grain a particle again.  Checkpoints keep the static
+grains and their nodes.
+
 Resolution: ``voxels_per_diameter`` counts voxels across the number-mean volume-equivalent
 diameter of the grains in the bed (the shapes drawn at least once; issue 10: "at least 10
 voxels per equivalent diameter").  The mean, not the smallest grain: the drag and the bed's
@@ -151,6 +163,10 @@ class LatticeFluid:
         mapping, refill, links), coupling (state exchange, rebuilds) and DEM.
     """
 
+    #: sleeping grains (lbdem.dem.sleep) become static walls of the lattice at the next rebuild
+    #: (False: they stay prescribed particles at rest; the fluid is the same, at more cost)
+    static_sleepers = True
+
     def __init__(self, source, cfg, container):
         f = cfg["fluid"]
         self.rho_f = float(f["density"])
@@ -221,6 +237,12 @@ class LatticeFluid:
         if not self.map_tolerance >= 0.0:
             raise ParameterError(f"fluid.map_tolerance must be >= 0 (voxels), got {f.get('map_tolerance')}")
         self.held_steps = 0  # grains x LB steps handed over at their last mapped pose
+        #: DEM indices of the engine's particles (the grains not static), in engine order
+        self.eidx = np.zeros(0, np.int64)
+        #: sleeping grains made static walls of the lattice at a rebuild: DEM index -> their
+        #: solid nodes (flat z-major indices, the same in every lattice height)
+        self.static_nodes = {}
+        self.static_steps = 0  # grains x LB steps as static walls
         self.nu = self.mu / self.rho_f
         from ..coupling.engine import TAU_MAX, terminal_velocity
 
@@ -316,7 +338,8 @@ class LatticeFluid:
                            "position": [float(v) for v in 0.5 * self.box], "motion": "prescribed"}],
             "time": {"duration": 10.0 * self.dt_lb, "output_interval": self.dt_lb},
             "numerics": {"lubrication": False, "force_timing": "next"}}, source="scene fluid")
-        sids = self._holder["sids"][: sim.n]
+        e = self.eidx
+        sids = self._holder["sids"][: sim.n][e]
         X = self._positions(sim)
         Q = np.array(sim.quaternions, float)
         if old is not None and old.P:
@@ -325,16 +348,19 @@ class LatticeFluid:
             # populations then keep their meaning) and the next LB step moves the grains to
             # the DEM's state with the engine's cover / refill accounting; a new group at its
             # insertion sites (the fluid there is covered)
-            X[:old.P] = old.X
-            Q[:old.P] = old.Q
+            X[self._old_eidx] = old.X
+            Q[self._old_eidx] = old.Q
+        X, Q = X[e], Q[e]
+        V = np.asarray(sim.velocities, float)[e]
+        Om = np.asarray(sim.omegas, float)[e]
         specs = []
         for i, s in enumerate(sids):
             lib = self.library[s]
             specs.append(ParticleSpec(
                 shape="sphere" if lib is None else "library", diameter=float(2.0 * self.radius[s]), length=None,
                 density=self.rho_p, position=tuple(map(float, X[i])),
-                quaternion=tuple(map(float, Q[i])), velocity=tuple(map(float, sim.velocities[i])),
-                angular_velocity=tuple(map(float, sim.omegas[i])), motion="prescribed",
+                quaternion=tuple(map(float, Q[i])), velocity=tuple(map(float, V[i])),
+                angular_velocity=tuple(map(float, Om[i])), motion="prescribed",
                 library_file=None if lib is None else str(lib[0]), grain=None if lib is None else int(lib[1])))
         specs = tuple(specs)
         return dataclasses.replace(base, particles=specs)
@@ -362,9 +388,48 @@ class LatticeFluid:
         nz = math.ceil((self._grain_top(sim) + self.margin) / self.dx - 1e-9)
         return int(min(self.nz_max, max(1, nz)))
 
-    def _rebuild(self, sim, nz=None):
+    def _update_static(self, sim, old):
+        """Static grains for the next engine: those still asleep stay static; the grains asleep
+        now that the old engine mapped become static with its solid nodes (their pose is the
+        one it mapped: a sleeping grain does not move); a woken grain is a particle again."""
+        asleep = np.asarray(sim.asleep, bool)
+        self.static_nodes = {i: v for i, v in self.static_nodes.items() if i < sim.n and asleep[i]}
+        if old is None or not old.P or not asleep.any() or not self.static_sleepers:
+            return
+        new = [k for k, i in enumerate(self._old_eidx) if asleep[i]]
+        if not new:
+            return
+        # their links bounce back as at rest from now on, as the moving links of a particle at
+        # rest would at the new engine's first boundary pass (the old pass used their last
+        # small velocity): redo the old engine's pass with them at rest before the carry
+        old.V[new] = 0.0
+        old.Om[new] = 0.0
+        old._boundary()
+        o = old.owner.reshape(-1)
+        nodes = np.flatnonzero(o >= 0)
+        own = o[nodes]
+        order = np.argsort(own, kind="stable")
+        nodes, own = nodes[order], own[order]
+        ks = np.asarray(new, np.int64)
+        lo = np.searchsorted(own, ks, "left")
+        hi = np.searchsorted(own, ks, "right")
+        for k, a, b in zip(ks, lo, hi):
+            self.static_nodes[int(self._old_eidx[k])] = nodes[a:b].astype(np.int64)
+
+    def _static_mask(self, nz):
+        """(nz, ny, nx) bool of the static grains' nodes, None without any."""
+        if not self.static_nodes:
+            return None
+        nx, ny, _ = self.shape
+        m = np.zeros(nz * ny * nx, bool)
+        allk = np.concatenate(list(self.static_nodes.values()))
+        m[allk[allk < m.size]] = True
+        return m.reshape(nz, ny, nx)
+
+    def _rebuild(self, sim, nz=None, static=None):
         """A new engine for the grains in ``sim`` on a lattice ``nz`` nodes tall (default
-        :meth:`_height_nodes`), the fluid state carried over node by node."""
+        :meth:`_height_nodes`), the fluid state carried over node by node; the sleeping grains
+        the old engine mapped become static walls (``static``: a checkpoint's static grains)."""
         from ..coupling.methods import simulation
 
         old = self.engine
@@ -372,7 +437,14 @@ class LatticeFluid:
         nz = self._height_nodes(sim) if nz is None else int(nz)
         self.shape = (nx, ny, nz)
         self.box = np.array([nx * self.dx, ny * self.dx, nz * self.dx])
-        eng = simulation(self._case(sim, old), progress=False)
+        self._old_eidx = self.eidx
+        if static is None:
+            self._update_static(sim, old)
+        else:  # a checkpoint's static grains
+            self.static_nodes = static
+        st = np.fromiter(self.static_nodes, np.int64, len(self.static_nodes))
+        self.eidx = np.setdiff1d(np.arange(sim.n, dtype=np.int64), st)
+        eng = simulation(self._case(sim, old), progress=False, static=self._static_mask(nz))
         if old is not None:
             for k, v in old.phase_times.items():
                 self.t_fluid_phases[k] = self.t_fluid_phases.get(k, 0.0) + v
@@ -385,8 +457,13 @@ class LatticeFluid:
             eng.time = old.time
             keep = nx * ny * min(old.dims[0], nz)
             eng.f.reshape(19, eng.Ns)[:, :keep] = old.f.reshape(19, old.Ns)[:, :keep]
-            eng.F_prev[:old.P] = old.F_prev  # the two-step force average continues for the old grains
-            eng.T_prev[:old.P] = old.T_prev
+            # the two-step force average continues for the grains in both engines
+            pos_new = np.full(sim.n, -1, np.int64)
+            pos_new[self.eidx] = np.arange(len(self.eidx))
+            k_new = pos_new[self._old_eidx]
+            both = k_new >= 0
+            eng.F_prev[k_new[both]] = old.F_prev[both]
+            eng.T_prev[k_new[both]] = old.T_prev[both]
             eng._boundary()
         self.engine = eng
         self.n = sim.n
@@ -438,16 +515,18 @@ class LatticeFluid:
         rv = q1[:, :1] * Q[:, 1:] - Q[:, :1] * q1[:, 1:] - np.cross(q1[:, 1:], Q[:, 1:])
         rw = np.abs(np.sum(q1 * Q, axis=1))
         ang = 2.0 * np.arctan2(np.linalg.norm(rv, axis=1), rw) + np.linalg.norm(eng.Om, axis=1) * dt
-        brad = self.brad[self._holder["sids"][: sim.n]]
+        brad = self.brad[self._holder["sids"][: sim.n][self.eidx]]
         return np.linalg.norm(d, axis=1) + ang * brad <= self.map_tolerance * self.dx
 
     def _lb_step(self, sim):
         eng = self.engine
         self.node_steps += int(eng.N)
-        X = self._positions(sim)
-        Q = np.asarray(sim.quaternions, float)
-        eng.V[:] = sim.velocities
-        eng.Om[:] = sim.omegas
+        e = self.eidx
+        self.static_steps += sim.n - len(e)
+        X = self._positions(sim)[e]
+        Q = np.asarray(sim.quaternions, float)[e]
+        eng.V[:] = np.asarray(sim.velocities)[e]
+        eng.Om[:] = np.asarray(sim.omegas)[e]
         if self.map_tolerance > 0.0 and eng.P:
             # resting grains stay where the engine mapped them (module docstring: map tolerance)
             hold = self._held(X, Q, sim)
@@ -461,8 +540,10 @@ class LatticeFluid:
             eng.Q[:] = Q
             eng.hold[:] = False
         eng.step(1)
-        self.F = eng.F_si.copy()
-        self.T = eng.T_si.copy()
+        self.F = np.zeros((sim.n, 3))
+        self.T = np.zeros((sim.n, 3))
+        self.F[e] = eng.F_si  # a static grain is asleep: the DEM does not move it
+        self.T[e] = eng.T_si
         self.lb_steps += 1
 
     def __call__(self, sim):
@@ -477,7 +558,7 @@ class LatticeFluid:
             return np.zeros((0, 3)), np.zeros((0, 3))
         if self.n_sub is None:
             self._fix_time_step(float(sim.dt))
-        if n != self.n:
+        if n != self.n or (self.static_nodes and self._static_woken(sim)):
             self._rebuild(sim)
             self._sub = 0
         if self._sub % self.n_sub == 0:
@@ -494,8 +575,13 @@ class LatticeFluid:
         self._update_info(sim)
         return F, self.T
 
+    def _static_woken(self, sim):
+        """True when a static grain has been woken (the final rest test): it must be a particle."""
+        st = np.fromiter(self.static_nodes, np.int64, len(self.static_nodes))
+        return bool(np.any(~np.asarray(sim.asleep, bool)[st]))
+
     # ------------------------------------------------------------------ checkpoints
-    _COUNTERS = ("n", "_sub", "lb_steps", "rebuilds", "grows", "node_steps", "nodes_max")
+    _COUNTERS = ("n", "_sub", "lb_steps", "rebuilds", "grows", "node_steps", "nodes_max", "static_steps")
 
     def save_state(self, g):
         """Write what the fluid needs to continue into the HDF5 group ``g`` (a packing
@@ -508,6 +594,13 @@ class LatticeFluid:
         g.attrs["lattice_nz_max"] = int(self.info["fluid"]["lattice_max"][2])
         g.create_dataset("F", data=np.asarray(self.F, float))
         g.create_dataset("T", data=np.asarray(self.T, float))
+        # the static grains (sleeping grains made walls of the lattice) and their nodes
+        ids = np.fromiter(self.static_nodes, np.int64, len(self.static_nodes))
+        g.create_dataset("static_ids", data=ids)
+        g.create_dataset("static_off", data=np.concatenate([[0], np.cumsum([len(self.static_nodes[int(i)])
+                                                                            for i in ids])]).astype(np.int64))
+        g.create_dataset("static_nodes", data=np.concatenate([self.static_nodes[int(i)] for i in ids])
+                         if len(ids) else np.zeros(0, np.int64))
         if self.engine is None:
             return
         e = g.create_group("engine")
@@ -526,7 +619,11 @@ class LatticeFluid:
                                  f"checkpoint holds {sim.n}; delete it or run without --resume")
             # the saved lattice's height (a checkpoint from before the lattice followed the
             # bed: the container's nominal top)
-            self._rebuild(sim, nz=int(g.attrs.get("lattice_nz", self.nz_max)))
+            static = {}
+            if "static_ids" in g:
+                ids, off, nodes = g["static_ids"][()], g["static_off"][()], g["static_nodes"][()]
+                static = {int(i): nodes[off[k]:off[k + 1]].astype(np.int64) for k, i in enumerate(ids)}
+            self._rebuild(sim, nz=int(g.attrs.get("lattice_nz", self.nz_max)), static=static)
             self.info["fluid"]["lattice_max"][2] = int(g.attrs.get("lattice_nz_max", self.shape[2]))
             e = g["engine"]
             d = {k: e[k][()] for k in e}
@@ -556,6 +653,7 @@ class LatticeFluid:
             "lb_steps": self.lb_steps, "rebuilds": self.rebuilds, "grows": self.grows,
             "node_steps": self.node_steps, "lattice_nodes_max": self.nodes_max, "time_fluid_s": fluid,
             "map_tolerance": self.map_tolerance, "held_grain_steps": self.held_steps,
+            "static_grain_steps": self.static_steps,
             "time_fluid_phases_s": ph, "time_coupling_s": self.t_coupling,
             "time_dem_s": float(sim.stats.get("wall_seconds", 0.0)) - fluid - self.t_coupling,
             "mach_max": float(self.engine.mach_max) if self.engine is not None else 0.0})
