@@ -137,3 +137,22 @@ def test_sleeping_state_is_checkpointed_and_resumed(tmp_path):
     s = res.settings["sleep"]
     assert res.settings["stop_reason"] == "at rest" and res.n_particles == 120
     assert s["asleep_grain_steps"] > steps0 and s["woken_at_s"] is not None
+
+
+def test_cli_sleep_depth_option():
+    import argparse
+
+    from lbdem.commands.pack import add_arguments, config_from_args
+    from lbdem.errors import InputError
+
+    ap = argparse.ArgumentParser()
+    add_arguments(ap)
+
+    def cfg(*extra):
+        return config_from_args(ap.parse_args(["lib.h5", "--out", "p.h5", *extra]))
+
+    assert cfg("--sleep-depth", "1.5")["sleep"] == {"depth": 1.5}
+    assert cfg("--sleep-depth", "off")["sleep"] == {"depth": None}
+    assert "sleep" not in cfg()
+    with pytest.raises(InputError, match="--sleep-depth"):
+        cfg("--sleep-depth", "deep")

@@ -56,6 +56,9 @@ def add_arguments(parser):
     parser.add_argument("--group-size", type=int, default=None, help="grains per inserted group")
     parser.add_argument("--friction", type=float, default=None, help="Coulomb friction coefficient (1)")
     parser.add_argument("--restitution", type=float, default=None, help="normal restitution coefficient (1)")
+    parser.add_argument("--sleep-depth", default=None, metavar="D|off",
+                        help="hold resting grains more than D mean diameters below the lowest moving grain "
+                             "fixed until the last group is in (lbdem/dem/sleep.py); off: never")
     parser.add_argument("--t-max", type=float, default=None, metavar="S", help="time limit of the settling in s")
     parser.add_argument("--dt", type=float, default=None, metavar="S", help="DEM time step in s (default: stable)")
     parser.add_argument("--output-interval", type=float, default=None, metavar="S",
@@ -123,6 +126,15 @@ def config_from_args(args):
     put("material", "friction", args.friction)
     put("material", "restitution", args.restitution)
     put("stop", "t_max", args.t_max)
+    sd = getattr(args, "sleep_depth", None)
+    if sd is not None:
+        if str(sd).lower() in ("off", "none", "null"):
+            cfg.setdefault("sleep", {})["depth"] = None
+        else:
+            try:
+                cfg.setdefault("sleep", {})["depth"] = float(sd)
+            except ValueError:
+                raise InputError(f"--sleep-depth {sd!r}: give a number of mean diameters or 'off'") from None
     put(None, "dt", args.dt)
     put(None, "threads", getattr(args, "threads", None))
     put("output", "interval", args.output_interval)
