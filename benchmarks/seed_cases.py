@@ -1205,6 +1205,83 @@ def _levers_text(path):
     return out + [""]
 
 
+def _fluid_cost_text(runs):
+    """Markdown lines: the fluid-scene packs' cost, split into fluid, coupling and DEM."""
+    from lbdem.packing import read_packing
+
+    out = []
+    for s in PACK_SEEDS:
+        h5 = Path(runs) / f"fluid_s{s}.h5"
+        if not h5.exists():
+            continue
+        st = read_packing(h5).settings
+        f = st.get("fluid", {})
+        ph = f.get("time_fluid_phases_s", {})
+        es = st.get("engine_stats", {})
+        total = float(es.get("wall_seconds", st.get("wall_time_run_s", float("nan"))))
+        sweep = float(ph.get("lb_sweep", 0.0))
+        links = float(ph.get("boundary", 0.0))
+        mapping = float(ph.get("mapping", 0.0)) + float(ph.get("refill", 0.0))
+        coup = float(f.get("time_coupling_s", 0.0))
+        fluid = float(f.get("time_fluid_s", 0.0))
+        dem = total - fluid - coup
+        mlups = f.get("node_steps", 0) / sweep / 1e6 if sweep > 0 else float("nan")
+        if not out:
+            out = ["### The fluid-scene packs: cost", "",
+                   "Wall seconds of the run (the DEM's stepping clock, resumed runs included), split into the LB "
+                   "sweep, the links pass (moving bounce-back, momentum exchange), mapping + refill, the scene's "
+                   "hand-over (state in, force out, rebuilds at group insertions) and the DEM (contacts, "
+                   "integration); one numba thread, the machine shared with the other packs.", "",
+                   "| seed | wall (s) | LB sweep | links | mapping + refill | hand-over | DEM | LB steps | DEM steps "
+                   "per LB step | voxels per d | tau | lattice (largest) | MLUPS (sweep) | grain-steps static "
+                   "/ held | lattice Mach max |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lat = f.get("lattice_max", [0, 0, 0])
+        lbs = max(int(f.get("lb_steps", 0)), 1)
+        out.append(f"| {s} | {total:.0f} | {sweep:.0f} | {links:.0f} | {mapping:.0f} | {coup:.0f} | {dem:.0f} | "
+                   f"{f.get('lb_steps', 0)} | {f.get('dem_substeps', '')} | {f.get('voxels_per_diameter', 0):.2f} | "
+                   f"{f.get('tau', 0):.4f} | {lat[0]} x {lat[1]} x {lat[2]} | {mlups:.1f} | "
+                   f"{f.get('static_grain_steps', 0) / (lbs * st.get('groups', 1) * 10 or 1):.2f} / "
+                   f"{f.get('held_grain_steps', 0) / (lbs * st.get('groups', 1) * 10 or 1):.2f} | "
+                   f"{f.get('mach_max', 0):.3f} |")
+    if out:
+        out += ["", "(static / held: grain-steps as static walls / held at their last mapped pose, over LB steps x "
+                "grains at the end.)", ""]
+    return out
+
+
+#: the control of the sleeping grains: vacuum packs of the same seeds without them
+#: (``lbdem pack ... --sleep-depth off``), files ``vacuumNS_s{seed}.h5`` beside the packs
+SLEEP_CONTROL = "vacuumNS"
+
+
+def _sleep_control_text(runs, rows):
+    """Markdown lines: the vacuum packs without sleeping grains against those with, per seed."""
+    ctl = [r for s in PACK_SEEDS if (r := packing_run(runs, SLEEP_CONTROL, s)) is not None]
+    if not ctl:
+        return []
+    out = ["### Sleeping grains: the vacuum packs again without them (control)", "",
+           "Same seeds and settings, `--sleep-depth off` (every grain integrated to the end).  The seed's "
+           "trajectory diverges either way (a different contact history), so the per-seed difference is not the "
+           "bias; the mean over the seeds against the seed-to-seed scatter is.", "",
+           "| seed | central, asleep at 2 d | central, no sleeping | difference | mean porosity, asleep / not | "
+           "steps | wall (s), asleep / not |", "|---|---|---|---|---|---|---|"]
+    diffs = []
+    for c in ctl:
+        a = next((r for r in rows if r["scene"] == "vacuum" and r["seed"] == c["seed"]), None)
+        if a is None or a["central"] is None or c["central"] is None:
+            continue
+        d = a["central"] - c["central"]
+        diffs.append(d)
+        out.append(f"| {c['seed']} | {a['central']:.4f} | {c['central']:.4f} | {d:+.4f} | "
+                   f"{a['mean_porosity']:.4f} / {c['mean_porosity']:.4f} | {a['steps']} / {c['steps']} | "
+                   f"{a['wall']:.0f} / {c['wall']:.0f} |")
+    if diffs:
+        sd = float(np.std(diffs, ddof=1)) if len(diffs) > 1 else float("nan")
+        out += ["", f"Mean difference (asleep - not) {np.mean(diffs):+.4f} over {len(diffs)} seed(s)"
+                + (f", std {sd:.4f}" if np.isfinite(sd) else "") + ".", ""]
+    return out + [""]
+
+
 def packing(args):
     from lbdem.references import SEED_STUDY_SAND_POROSITY
 
@@ -1217,8 +1294,10 @@ def packing(args):
     text = ["## Packing comparison (vacuum / LBM fluid / plug flow)", "",
             f"{_env()}.  {args.grains} whole grains of a sand-300 library (`pack --count`), 2650 kg/m^3 in "
             "water at 20 C, laterally periodic box 6 mean diameters wide, groups of ten "
-            "(benchmarks/seed_packing.yaml, whose comment gives the one setting that differs from the engine "
-            "defaults: the next group when the last is slower than 0.3 sqrt(g d)); one numba thread "
+            "(benchmarks/seed_packing.yaml, whose comments give the settings that differ from the engine "
+            "defaults and why: the next group when the last is slower than 0.3 sqrt(g d); friction 0.5 and "
+            "rolling friction 0.1; resting grains 2 mean d below the lowest moving grain asleep until the last "
+            "group is in; the fluid at 10 voxels per mean d, tau 0.6); one numba thread "
             "per pack, the packs run side by side on the shared 2-core machine (load in the line above).  "
             f"Central region: every column (no side wall in a periodic box), slices {PACK_MARGIN_D:g} mean "
             "diameters above the floor and below the free surface (lbdem.analysis bed height); `lbdem "
@@ -1255,6 +1334,8 @@ def packing(args):
         text += ["", f"![porosity profiles of the packs]({png.name})", ""]
     else:
         text += [f"NOT RUN: no finished pack in {runs} (the commands below).", ""]
+    text += _fluid_cost_text(runs)
+    text += _sleep_control_text(runs, rows)
     missing = [f"{sc} s{s}" for sc in PACK_SCENES for s in PACK_SEEDS
                if not any(r["scene"] == sc and r["seed"] == s for r in rows)]
     if missing:

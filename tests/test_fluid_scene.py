@@ -185,8 +185,11 @@ def test_fluid_pour_resumes_with_its_lattice(tmp_path):
     with h5py.File(ck) as f:
         assert "engine" in f["forces"] and f["forces"]["engine"]["f"].size > 0
         t_ck = __import__("json").loads(f.attrs["state"])["time"]
+        sweep_ck = __import__("json").loads(f["forces"].attrs["time_fluid_phases"])["lb_sweep"]
     assert 0.04 < t_ck <= 0.06
     res = run(0.1, checkpoint=ck, resume=True)
+    # the time split continues from the checkpoint's (it covers the whole pour)
+    assert res.settings["fluid"]["time_fluid_phases_s"]["lb_sweep"] > sweep_ck > 0
     dz = np.abs(res.position - full.position).max() / D
     assert dz < 1e-4, dz
     # the control: the same checkpoint with the fluid restarted at rest gives another fall

@@ -97,6 +97,7 @@ free particles).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time as _time
 
@@ -591,6 +592,13 @@ class LatticeFluid:
         for k in self._COUNTERS:
             g.attrs[k] = int(getattr(self, k))
         g.attrs["lattice_nz"] = int(self.shape[2])  # the lattice height in use (it follows the bed)
+        # the time split so far (a resumed run's split then covers the whole pour)
+        ph = dict(self.t_fluid_phases)
+        if self.engine is not None:
+            for k, v in self.engine.phase_times.items():
+                ph[k] = ph.get(k, 0.0) + v
+        g.attrs["time_fluid_phases"] = json.dumps(ph)
+        g.attrs["time_coupling"] = float(self.t_coupling)
         g.attrs["lattice_nz_max"] = int(self.info["fluid"]["lattice_max"][2])
         g.create_dataset("F", data=np.asarray(self.F, float))
         g.create_dataset("T", data=np.asarray(self.T, float))
@@ -632,6 +640,13 @@ class LatticeFluid:
         for k in self._COUNTERS:
             if k in g.attrs:  # (grows, node_steps, nodes_max: not in older checkpoints)
                 setattr(self, k, int(g.attrs[k]))
+        if "time_fluid_phases" in g.attrs:
+            # the engine rebuilt above starts its own phase clocks at zero
+            self.t_fluid_phases = {k: float(v) for k, v in json.loads(g.attrs["time_fluid_phases"]).items()}
+            if self.engine is not None:
+                for k in self.engine.phase_times:
+                    self.engine.phase_times[k] = 0.0
+            self.t_coupling = float(g.attrs.get("time_coupling", 0.0))
         self.F = np.array(g["F"][()], float)
         self.T = np.array(g["T"][()], float)
         self._F_out = None
