@@ -1,8 +1,9 @@
 """Sleeping grains: the resting grains deep in a growing bed are held fixed.
 
 A packing scene pours groups of grains onto a bed that is already at rest; every DEM
-step still evaluates all its contacts (a settled 300-grain sand bed costs ~23 us of CPU
-per grain and step, most of it in the resting bulk).  With ``sleep.depth`` set, a grain
+step still evaluates all its contacts (a 260-grain sand bed of the seed comparison:
+2.4 ms of CPU per step, most of it in the resting bulk; 0.39 ms with the grains 2 d
+below the top asleep, ``benchmarks/results/dem.md``).  With ``sleep.depth`` set, a grain
 *sleeps* (:meth:`lbdem.dem.Simulation.set_asleep`: not moved, its velocity zero, the
 contacts between two sleeping grains and its wall contacts not evaluated) when
 
