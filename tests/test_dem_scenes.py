@@ -146,6 +146,33 @@ def test_periodic_box_layer_holds_as_many_sites_as_the_bounding_spheres_allow():
     assert np.ptp(xs) > 0.05 * L  # the row is shifted at random, not fixed at the cell centres
 
 
+def test_group_of_mixed_sizes_is_layered_largest_first_and_stands_lower():
+    """Issue 10: a group of ten sand grains of bounding radii 0.11-0.42 mm in the 6 d periodic
+    box: laid out as a rain of its own grains, largest at the bottom, each layer spaced for its
+    grains: no two bounding spheres meet (periodic images included), and the group stands
+    lower than on one lattice spaced for its largest grain (which has one site a layer here)."""
+    from lbdem.dem.insertion import Inserter, lattice_sites
+
+    L = 1.7375e-3
+    box = {"kind": "box", "lo": [0, 0, 0], "hi": [L, L, np.inf], "periodic": [True, True, False]}
+    radii = np.array([0.42, 0.30, 0.26, 0.22, 0.21, 0.20, 0.18, 0.16, 0.13, 0.11]) * 1e-3
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        perm = rng.permutation(10)
+        ins = Inserter(perm, radii, box, group_size=10, rng=rng)
+        sids, pos, _ = ins.next_group(0.0, np.zeros((0, 3)), np.zeros(0, np.int64))
+        r = radii[sids]
+        d = pos[:, None, :] - pos[None, :, :]
+        d[..., :2] -= L * np.round(d[..., :2] / L)
+        dist = np.sqrt((d**2).sum(-1))
+        np.fill_diagonal(dist, np.inf)
+        assert np.all(dist >= (r[:, None] + r[None, :]) * (1 - 1e-12))
+        assert pos[np.argmax(r), 2] == pos[:, 2].min()  # the largest grain in the lowest layer
+        assert np.all(pos[:, 2] - r >= -1e-15) and np.all((pos[:, :2] >= 0) & (pos[:, :2] < L))
+        one = lattice_sites(box, radii.max(), 0.0, 10, gap=0.1, jitter=0.25, rng=np.random.default_rng(seed))
+        assert (pos[:, 2] + r).max() < 0.5 * (one[:10, 2] + radii.max()).max()
+
+
 def test_rain_of_mixed_sizes_is_layered_by_the_grains_in_each_layer():
     """Regression (issue 11, user stack): one merged segment of 2.5 x the others' bounding
     radius spaced the whole rain for itself (5 sites a layer in a 10 d cylinder instead of

@@ -32,7 +32,11 @@ a random fraction of it and each site jittered only by the slack left: a group o
 grains of bounding radius 0.35-0.39 mm in a 1.74 mm periodic box (the seed study's
 sand, 6 mean diameters) gets 2 x 2 sites a layer instead of one, i.e. three layers
 instead of ten (issue 10: the ten-layer column, ~9 mm tall, cost ~0.35 s of settling a
-group in water and a lattice that tall in the fluid scene).
+group in water and a lattice that tall in the fluid scene).  A group of mixed sizes is
+laid out as a rain of its own grains (:func:`rain_sites`), the largest at the bottom,
+each layer spaced for the grains in it: the seed comparison's 32 sand groups (bounding
+radii 0.11-0.42 mm, median 0.20) stand 4.4 mean d tall on average instead of 8.4 (at
+most 8.5 instead of 39: a group holding the largest grain took a layer for each grain).
 """
 
 from __future__ import annotations
@@ -343,7 +347,17 @@ class Inserter:
             radii = self.brad[sids]
             per_z = bool(np.asarray(self.container.get("periodic", (False,) * 3), bool)[2])
             r_s = rain_radius(radii) if self.mode == "rain" and k else r_b
-            if not per_z and r_s < r_b:  # a rain with outliers: layers spaced for the grains in them
+            mixed = self.mode == "groups" and k > 1 and float(radii.min()) < r_b * (1.0 - 1e-9)
+            if not per_z and mixed:
+                # a group of mixed sizes: layers spaced for the grains in them, the largest at the
+                # bottom (one large grain otherwise spaces the whole group for itself)
+                order = np.argsort(-radii, kind="stable")
+                pos = np.empty((k, 3))
+                pos[order] = rain_sites(self.container, radii[order], z_lo, gap=self.gap, jitter=self.jitter,
+                                        rng=self.rng)
+                if z_max is not None and np.any(pos[:, 2] > z_max + self.jitter * r_b + (r_b - radii)):
+                    raise ParameterError(f"{k} grains do not fit below z = {z_max:g} m: make the container taller")
+            elif not per_z and r_s < r_b:  # a rain with outliers: layers spaced for the grains in them
                 pos = rain_sites(self.container, radii, z_lo, gap=self.gap, jitter=self.jitter, rng=self.rng,
                                  r_min=r_s)
                 if z_max is not None and pos[:, 2].max() > z_max + self.jitter * r_b:
