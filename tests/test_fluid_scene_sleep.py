@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from test_fluid_scene_lattice import D, _model
 
 
@@ -53,10 +52,10 @@ def test_static_sleepers_are_kept_in_the_fluid_checkpoint(tmp_path):
     """save_state / load_state keep the static grains: the restored engine has the same
     particles, static nodes and populations."""
     import h5py
+    from test_fluid_scene_lattice import CFG, _source
 
     from lbdem.dem.fluid_scene import LatticeFluid
     from lbdem.dem.scenes import build_container, merge_config
-    from test_fluid_scene_lattice import CFG, _source
 
     fa, sa, low = _settled_then_two_sleep(True)
     with h5py.File(tmp_path / "c.h5", "w") as h:
