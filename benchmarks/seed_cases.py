@@ -1214,7 +1214,8 @@ def _fluid_cost_text(runs):
         h5 = Path(runs) / f"fluid_s{s}.h5"
         if not h5.exists():
             continue
-        st = read_packing(h5).settings
+        pk = read_packing(h5)
+        st = pk.settings
         f = st.get("fluid", {})
         ph = f.get("time_fluid_phases_s", {})
         es = st.get("engine_stats", {})
@@ -1240,8 +1241,8 @@ def _fluid_cost_text(runs):
         out.append(f"| {s} | {total:.0f} | {sweep:.0f} | {links:.0f} | {mapping:.0f} | {coup:.0f} | {dem:.0f} | "
                    f"{f.get('lb_steps', 0)} | {f.get('dem_substeps', '')} | {f.get('voxels_per_diameter', 0):.2f} | "
                    f"{f.get('tau', 0):.4f} | {lat[0]} x {lat[1]} x {lat[2]} | {mlups:.1f} | "
-                   f"{f.get('static_grain_steps', 0) / (lbs * st.get('groups', 1) * 10 or 1):.2f} / "
-                   f"{f.get('held_grain_steps', 0) / (lbs * st.get('groups', 1) * 10 or 1):.2f} | "
+                   f"{f.get('static_grain_steps', 0) / (lbs * pk.n_particles or 1):.2f} / "
+                   f"{f.get('held_grain_steps', 0) / (lbs * pk.n_particles or 1):.2f} | "
                    f"{f.get('mach_max', 0):.3f} |")
     if out:
         out += ["", "(static / held: grain-steps as static walls / held at their last mapped pose, over LB steps x "

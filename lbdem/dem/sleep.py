@@ -93,16 +93,16 @@ class Sleeper:
         self.woken_at = None
 
     # ------------------------------------------------------------------ the rule
-    def speeds(self, sim):
-        """``max(|v|, |omega| r_b)`` of every body, m/s."""
+    def speeds(self, sim, rb):
+        """``max(|v|, |omega| r_b)`` of every body (bounding radii ``rb``), m/s."""
         v = np.linalg.norm(np.asarray(sim.velocities), axis=1)
-        w = np.linalg.norm(np.asarray(sim.omegas), axis=1) * self.bound(sim)
+        w = np.linalg.norm(np.asarray(sim.omegas), axis=1) * rb
         return np.maximum(v, w)
 
-    def front(self, sim, moving):
+    @staticmethod
+    def front(sim, moving, rb):
         """Height of the active front, m: the lowest bottom of the moving bodies, else the bed top."""
         z = np.asarray(sim.positions)[:, 2]
-        rb = self.bound(sim)
         if moving.any():
             return float(np.min(z[moving] - rb[moving]))
         return float(np.max(z + rb))
@@ -115,14 +115,15 @@ class Sleeper:
             self.slow_since = np.full(n, np.nan)
             self.slow_since[:old.shape[0]] = old
         asleep = sim.asleep
-        slow = self.speeds(sim) < self.v_slow
+        rb = self.bound(sim)
+        slow = self.speeds(sim, rb) < self.v_slow
         self.slow_since[~slow] = np.nan
         start = slow & np.isnan(self.slow_since)
         self.slow_since[start] = t
         moving = ~slow & ~asleep
-        z_top = np.asarray(sim.positions)[:, 2] + self.bound(sim)
+        z_top = np.asarray(sim.positions)[:, 2] + rb
         settled = slow & (t - np.nan_to_num(self.slow_since, nan=np.inf) >= self.window - 1e-12)
-        return ~asleep & settled & (z_top < self.front(sim, moving) - self.depth)
+        return ~asleep & settled & (z_top < self.front(sim, moving, rb) - self.depth)
 
     def update(self, sim, t, steps):
         """Apply the rule after a chunk of ``steps`` DEM steps ending at time ``t``.
