@@ -226,11 +226,19 @@ def _init_uniform(sim, u_xyz):
 
 
 def run_drag_point(Re, d, W=None, H=None, *, tol=1e-3, max_steps=None, threads=1, label="",
-                   frame="fixed", window=None):
+                   frame="fixed", window=None, checkpoint=None, checkpoint_every=600.0):
     """Run one upflow point to steady state and return its measurements (dict).
 
     ``window``: LB steps per force average (default: half a flow-through or a tenth of the
     lateral viscous time W^2 / nu, the shorter, at least 200).
+
+    ``checkpoint``: path of a restart file. When it exists the point continues from it (the
+    fluid, the window history and the time spent so far; written for the same case, else a
+    ParameterError); while running it is rewritten (atomically) at the end of the first window
+    after every ``checkpoint_every`` wall seconds, removed when the point converges or a guard
+    stops it, and kept when it ends at ``max_steps`` (a rerun with a larger cap goes on). A point
+    that needs more steps than one sitting allows (the wide confinement anchors: 10^5 steps of
+    3.6 M nodes) is run in pieces this way; a killed run loses at most ``checkpoint_every``.
 
     The force is averaged over each window (a whole number of voxel crossings in the
     moving frame); U = (1 - c)(u_fluid - v_p) at the window's end; steady when C_d
@@ -269,6 +277,18 @@ def run_drag_point(Re, d, W=None, H=None, *, tol=1e-3, max_steps=None, threads=1
     hist = []
     t0 = time.perf_counter()
     c0 = time.process_time()
+    if checkpoint is not None and Path(checkpoint).exists():
+        from lbdem.coupling.output import load_checkpoint
+
+        st = load_checkpoint(checkpoint, case=case)
+        if int(st["window"]) != window:
+            raise ValueError(f"{checkpoint}: written with window {st['window']}, this run has {window}")
+        sim.load_state_dict(st["sim"])
+        hist = [tuple(h) for h in np.asarray(st["hist"]).reshape(-1, 5).tolist()]
+        t0 -= float(st["wall_s"])
+        c0 -= float(st["cpu_s"])
+        print(f"   {label} resumed from {checkpoint} at step {sim.steps}", file=sys.stderr, flush=True)
+    t_ck = time.perf_counter()
     converged = False
     stopped = ""
     n_fluid = W * W * H - int(np.count_nonzero(sim.owner >= 0))
@@ -301,8 +321,17 @@ def run_drag_point(Re, d, W=None, H=None, *, tol=1e-3, max_steps=None, threads=1
             if ok and abs(tail) < tol * abs(hist[-1][4]):
                 converged = True
                 break
+        if checkpoint is not None and time.perf_counter() - t_ck >= checkpoint_every:
+            _save_drag_checkpoint(checkpoint, sim, case, hist, window, time.perf_counter() - t0,
+                                  time.process_time() - c0)
+            t_ck = time.perf_counter()
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
+    if checkpoint is not None:
+        if converged or stopped:
+            Path(checkpoint).unlink(missing_ok=True)
+        else:  # ended at max_steps: a rerun with a larger cap continues from here
+            _save_drag_checkpoint(checkpoint, sim, case, hist, window, wall, cpu)
     if not hist:
         return {"label": label, "Re_target": Re, "d": d, "W": W, "H": H, "tau": tau, "steps": sim.steps,
                 "wall_s": wall, "cpu_s": cpu, "stopped": stopped, "mach_max": sim.mach_max, "frame": frame,
@@ -325,6 +354,15 @@ def run_drag_point(Re, d, W=None, H=None, *, tol=1e-3, max_steps=None, threads=1
             "mlups": n_fluid * steps / wall / 1e6, "converged": converged, "drift": drift,
             "balance": (FD - f * vbox) / (f * vbox), "c": c, "frame": frame, "history": hist,
             "windows": [[h[0], RHO_F * h[1] * D_SPHERE / mu, h[3], h[4]] for h in hist]}
+
+
+def _save_drag_checkpoint(path, sim, case, hist, window, wall, cpu):
+    """The restart file of a drag point (see :func:`run_drag_point`)."""
+    from lbdem.coupling.output import save_checkpoint
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint({"sim": sim.state_dict(), "hist": np.asarray(hist, dtype=float).reshape(-1, 5),
+                     "window": int(window), "wall_s": float(wall), "cpu_s": float(cpu)}, path, case=case)
 
 
 def _aitken(v):
@@ -435,14 +473,22 @@ def drag(args):
         if frame == args.frame:
             cache[(float(Re), int(d), int(W), int(H))] = v
 
+    def ckpt(key):
+        return (Path(args.checkpoint_dir) / f"drag_{_key(*key, args.frame).replace(',', '_')}.ckpt.h5"
+                if args.checkpoint_dir else None)
+
     def get(key, label, window=None, max_steps=None):
+        if not args.report and ckpt(key) is not None and ckpt(key).exists():
+            cache.pop(key, None)  # a point left unfinished goes on from its restart file
         if key not in cache:
             if args.report:
                 return None
             Re, d, W, H = key
             print(f"drag: Re {Re:g} d {d} box {W}x{W}x{H} ...", file=sys.stderr, flush=True)
+            ck = ckpt(key)
             p = run_drag_point(Re, d, W, H, tol=args.tol, threads=args.threads, label=label,
-                               max_steps=max_steps or args.max_steps, frame=args.frame, window=window)
+                               max_steps=max_steps or args.max_steps, frame=args.frame, window=window,
+                               checkpoint=ck, checkpoint_every=args.checkpoint_every)
             p.pop("history", None)
             p["load_start_end"] = [None, os.getloadavg()[0]]
             p["finished_utc"] = f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}"
@@ -1456,6 +1502,11 @@ def main(argv=None):
                     help="drag: run points taken one by one from FILE (lines 'RE,D,W,H [window=N] "
                     "[max_steps=N] [label=L]'); several runners may share it")
     ap.add_argument("--label", default="point", help="drag --run: label stored with the point")
+    ap.add_argument("--checkpoint-dir", default=None, metavar="DIR",
+                    help="drag: keep a restart file per running point in DIR (a rerun of the same point "
+                    "continues from it; removed when the point ends)")
+    ap.add_argument("--checkpoint-every", type=float, default=600.0, metavar="S",
+                    help="drag --checkpoint-dir: wall seconds between restart files (default 600)")
     ap.add_argument("--report", action="store_true",
                     help="drag / cylinders: write the tables from the saved points / trajectories only")
     ap.add_argument("--release", action="append", choices=tuple(CYL_RELEASES),

@@ -62,3 +62,5 @@ fluid:                       # scene fluid: grains in the LBM fluid (lbdem/dem/f
   map_tolerance: 0.01        # voxels: a grain that moved less than this (centre + rotation at its
                              # bounding radius) from the pose last mapped stays mapped there (its
                              # velocity still acts); 0 = re-map every grain every LB step
+  threads: auto              # numba threads of the LB steps (not the DEM's `threads`): a number, or
+                             # auto = all (NUMBA_NUM_THREADS), one while the machine is oversubscribed

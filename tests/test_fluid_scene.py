@@ -111,6 +111,33 @@ def test_fluid_scene_refuses_what_it_cannot_map():
         pack(_source(), "fluid", {**CFG, "fluid": {"viscosity": -1.0}}, progress=False)
 
 
+def test_lb_steps_run_on_the_fluid_threads_not_the_dems(monkeypatch):
+    """The LB step is called from inside the DEM step; with the DEM at one thread (its
+    ``threads: auto`` on small beds) the lattice still runs on ``fluid.threads`` (before this
+    the sweep of the 320-grain sand pack ran on one thread whatever NUMBA_NUM_THREADS said)."""
+    import numba
+
+    from lbdem.coupling.engine import CoupledSimulation
+    from lbdem.errors import ParameterError
+    from lbdem.pack import pack
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs NUMBA_NUM_THREADS >= 2")
+    seen = []
+    step = CoupledSimulation.step
+
+    def spy(self, n=1):
+        seen.append(numba.get_num_threads())
+        return step(self, n)
+
+    monkeypatch.setattr(CoupledSimulation, "step", spy)
+    cfg = {**CFG, "threads": 1, "stop": {"t_max": 0.002}, "fluid": {**CFG["fluid"], "threads": 2}}
+    pack(_source(), "fluid", cfg, progress=False)
+    assert seen and set(seen) == {2}
+    with pytest.raises(ParameterError, match="fluid.threads"):
+        pack(_source(), "fluid", {**CFG, "fluid": {**CFG["fluid"], "threads": 0}}, progress=False)
+
+
 @pytest.mark.slow
 def test_fluid_pour_in_a_cylinder_stays_inside_and_settles_more_slowly():
     """A cylinder container is a static wall of the lattice (its bounding box, the nodes outside

@@ -145,6 +145,24 @@ def test_stokes_upflow_point_matches_zick_homsy():
     assert abs(p["balance"]) < 0.01
 
 
+def test_drag_point_in_two_pieces_equals_one_run(tmp_path):
+    """A drag point stopped at a step cap keeps its restart file; rerun with a larger cap it
+    goes on from there and gives the same windows as one uninterrupted run."""
+    kw = dict(tol=1e-9, window=200)
+    one = sc.run_drag_point(0.5, 6, 18, 18, max_steps=800, **kw)
+    ck = tmp_path / "p.ckpt.h5"
+    first = sc.run_drag_point(0.5, 6, 18, 18, max_steps=400, checkpoint=ck, checkpoint_every=0.0, **kw)
+    assert ck.exists() and first["steps"] == 400 and not first["converged"]
+    second = sc.run_drag_point(0.5, 6, 18, 18, max_steps=800, checkpoint=ck, **kw)
+    assert second["steps"] == 800
+    np.testing.assert_allclose(np.asarray(second["windows"]), np.asarray(one["windows"]), rtol=1e-12)
+    assert len(second["windows"]) == 4
+    assert second["cd"] == pytest.approx(one["cd"], rel=1e-12)
+    # a restart file written for another box is refused, not silently continued
+    with pytest.raises(Exception, match="another case"):
+        sc.run_drag_point(0.5, 6, 18, 24, max_steps=800, checkpoint=ck, **kw)
+
+
 def test_cylinder_released_at_45_degrees_turns_towards_broadside_within_one_diameter():
     """L/D = 4 cylinder at finite Re (coarse: D = 6 voxels, Re ~ 10, box 5 D wide, 15 D
     tall): the fluid torque turns a 45-degree release towards broadside (axis towards

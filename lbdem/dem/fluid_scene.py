@@ -99,8 +99,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time as _time
 
+import numba
 import numpy as np
 
 from ..errors import InputError, ParameterError
@@ -113,6 +115,7 @@ FLUID_DEFAULTS = {
     "tau": None,
     "precision": "float64",
     "map_tolerance": 0.01,
+    "threads": "auto",
 }
 #: lattice Mach number at the expected grain speed when tau is not given
 MACH_TARGET = 0.05
@@ -238,6 +241,16 @@ class LatticeFluid:
         if not self.map_tolerance >= 0.0:
             raise ParameterError(f"fluid.map_tolerance must be >= 0 (voxels), got {f.get('map_tolerance')}")
         self.held_steps = 0  # grains x LB steps handed over at their last mapped pose
+        thr = f.get("threads", FLUID_DEFAULTS["threads"])
+        if thr is None or str(thr).lower() == "auto":
+            self.threads = None
+        else:
+            try:
+                self.threads = int(thr)
+            except (TypeError, ValueError):
+                self.threads = 0
+            if self.threads < 1 or str(thr) != str(self.threads):
+                raise ParameterError(f"fluid.threads must be 'auto' or a whole number >= 1, got {thr!r}")
         #: DEM indices of the engine's particles (the grains not static), in engine order
         self.eidx = np.zeros(0, np.int64)
         #: sleeping grains made static walls of the lattice at a rebuild: DEM index -> their
@@ -519,6 +532,18 @@ class LatticeFluid:
         brad = self.brad[self._holder["sids"][: sim.n][self.eidx]]
         return np.linalg.norm(d, axis=1) + ang * brad <= self.map_tolerance * self.dx
 
+    def _lb_threads(self):
+        """Threads of the next LB step: ``fluid.threads``, or for ``auto`` all of numba's
+        (NUMBA_NUM_THREADS) unless the machine is oversubscribed (load average above the
+        cores + 0.5: one thread, as the DEM does). The engine itself still runs a lattice of
+        fewer than ``serial_below`` nodes on one thread."""
+        top = int(numba.config.NUMBA_NUM_THREADS)
+        if self.threads is not None:
+            return max(1, min(self.threads, top))
+        if hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
+            return 1
+        return top
+
     def _lb_step(self, sim):
         eng = self.engine
         self.node_steps += int(eng.N)
@@ -540,7 +565,14 @@ class LatticeFluid:
             eng.X[:] = X
             eng.Q[:] = Q
             eng.hold[:] = False
-        eng.step(1)
+        # the LB step runs on the fluid's threads, not the DEM's: it is called from inside the
+        # DEM step, whose thread count (``threads: auto``: 1 on small beds) would otherwise hold
+        old_threads = numba.get_num_threads()
+        numba.set_num_threads(self._lb_threads())
+        try:
+            eng.step(1)
+        finally:
+            numba.set_num_threads(old_threads)
         self.F = np.zeros((sim.n, 3))
         self.T = np.zeros((sim.n, 3))
         self.F[e] = eng.F_si  # a static grain is asleep: the DEM does not move it

@@ -137,6 +137,7 @@ DEFAULTS = {
                                      # a number: the largest (the LB step is n whole DEM steps)
         "precision": "float64",      # float64 | float32
         "map_tolerance": 0.01,       # voxels: a grain moved less stays where it was mapped (0 = re-map all)
+        "threads": "auto",           # numba threads of the LB steps: int, or auto (all; 1 when oversubscribed)
     },
 }
 
