@@ -1245,7 +1245,7 @@ def _levers_text(path):
         if doc.get("sensitivity_note"):
             out += ["", doc["sensitivity_note"]]
     for key, title in (("cost", "Cost of the comparison (measured step costs, estimate)"),
-                       ("fluid", "The fluid-scene pack (estimate)")):
+                       ("fluid", "The fluid-scene pack (measured)")):
         if doc.get(key):
             out += ["", f"### {title}", ""] + [f"* {t}" for t in doc[key]]
     return out + [""]
@@ -1273,19 +1273,26 @@ def _fluid_cost_text(runs):
         fluid = float(f.get("time_fluid_s", 0.0))
         dem = total - fluid - coup
         mlups = f.get("node_steps", 0) / sweep / 1e6 if sweep > 0 else float("nan")
+        cores = _cores_used(Path(runs) / f"fluid_s{s}.log", f"fluid s{s}")
+        thr = f.get("lb_threads_max")
         if not out:
             out = ["### The fluid-scene packs: cost", "",
                    "Wall seconds of the run (the DEM's stepping clock, resumed runs included), split into the LB "
                    "sweep, the links pass (moving bounce-back, momentum exchange), mapping + refill, the scene's "
                    "hand-over (state in, force out, rebuilds at group insertions) and the DEM (contacts, "
-                   "integration); one numba thread, the machine shared with the other packs.", "",
-                   "| seed | wall (s) | LB sweep | links | mapping + refill | hand-over | DEM | LB steps | DEM steps "
+                   "integration). Cores used = user / wall seconds of the last `lbdem pack` command of the pack "
+                   "(`/usr/bin/time` in its log; numba compilation included; of a resumed pack its last piece "
+                   "only); LB threads = the "
+                   "most numba threads an LB step had (`fluid.threads`; '-': not recorded by the code that ran "
+                   "the pack, see the measured-runs notes below).", "",
+                   "| seed | wall (s) | LB sweep | links | mapping + refill | hand-over | DEM | cores used | LB threads "
+                   "| LB steps | DEM steps "
                    "per LB step | voxels per d | tau | lattice (largest) | MLUPS (sweep) | grain-steps static "
-                   "/ held | lattice Mach max |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                   "/ held | lattice Mach max |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         lat = f.get("lattice_max", [0, 0, 0])
         lbs = max(int(f.get("lb_steps", 0)), 1)
         out.append(f"| {s} | {total:.0f} | {sweep:.0f} | {links:.0f} | {mapping:.0f} | {coup:.0f} | {dem:.0f} | "
-                   f"{f.get('lb_steps', 0)} | {f.get('dem_substeps', '')} | {f.get('voxels_per_diameter', 0):.2f} | "
+                   f"{cores} | {thr if thr else '-'} | {f.get('lb_steps', 0)} | {f.get('dem_substeps', '')} | {f.get('voxels_per_diameter', 0):.2f} | "
                    f"{f.get('tau', 0):.4f} | {lat[0]} x {lat[1]} x {lat[2]} | {mlups:.1f} | "
                    f"{f.get('static_grain_steps', 0) / (lbs * pk.n_particles or 1):.2f} / "
                    f"{f.get('held_grain_steps', 0) / (lbs * pk.n_particles or 1):.2f} | "
@@ -1294,6 +1301,20 @@ def _fluid_cost_text(runs):
         out += ["", "(static / held: grain-steps as static walls / held at their last mapped pose, over LB steps x "
                 "grains at the end.)", ""]
     return out
+
+
+def _cores_used(log, tag):
+    """'cpu / wall' of a pack from the `/usr/bin/time` line ('TAG W s wall U s user ...') in its
+    log (the last one; a resumed pack's earlier pieces are not counted), '-' without one."""
+    import re
+
+    if not Path(log).exists():
+        return "-"
+    m = re.findall(rf"^{re.escape(tag)} ([0-9.]+) s wall ([0-9.]+) s user", Path(log).read_text(), re.M)
+    if not m:
+        return "-"
+    w, u = (float(x) for x in m[-1])
+    return f"{u / w:.2f} ({u:.0f} / {w:.0f} s)" if w > 0 else "-"
 
 
 #: the control of the sleeping grains: vacuum packs of the same seeds without them
@@ -1345,7 +1366,8 @@ def packing(args):
             "defaults and why: the next group when the last is slower than 0.3 sqrt(g d); friction 0.5 and "
             "rolling friction 0.1; resting grains 2 mean d below the lowest moving grain asleep until the last "
             "group is in; the fluid at 10 voxels per mean d, tau 0.6); one numba thread "
-            "per pack, the packs run side by side on the shared 2-core machine (load in the line above).  "
+            "per pack, two packs side by side on the shared 2-core machine (load in the line above), except "
+            "where the fluid packs' cost table says otherwise (cores used).  "
             f"Central region: every column (no side wall in a periodic box), slices {PACK_MARGIN_D:g} mean "
             "diameters above the floor and below the free surface (lbdem.analysis bed height); `lbdem "
             "profile`'s own central porosity also cuts 2 d at the periodic sides (column 'lbdem central').", ""]

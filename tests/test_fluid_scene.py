@@ -132,8 +132,9 @@ def test_lb_steps_run_on_the_fluid_threads_not_the_dems(monkeypatch):
 
     monkeypatch.setattr(CoupledSimulation, "step", spy)
     cfg = {**CFG, "threads": 1, "stop": {"t_max": 0.002}, "fluid": {**CFG["fluid"], "threads": 2}}
-    pack(_source(), "fluid", cfg, progress=False)
+    pk = pack(_source(), "fluid", cfg, progress=False)
     assert seen and set(seen) == {2}
+    assert pk.settings["fluid"]["lb_threads_max"] == 2  # reported in packing.h5
     with pytest.raises(ParameterError, match="fluid.threads"):
         pack(_source(), "fluid", {**CFG, "fluid": {**CFG["fluid"], "threads": 0}}, progress=False)
 

@@ -145,6 +145,14 @@ def test_stokes_upflow_point_matches_zick_homsy():
     assert abs(p["balance"]) < 0.01
 
 
+def test_cores_used_reads_the_last_time_line_of_a_pack_log(tmp_path):
+    log = tmp_path / "fluid_s2.log"
+    assert sc._cores_used(log, "fluid s2") == "-"
+    log.write_text("pack fluid: step 1\nfluid s2 100.0 s wall 90.0 s user 10 kB\n"
+                   "fluid s2 3600.00 s wall 6300.00 s user 3143172 kB\nfluid s20 1 s wall 9 s user\n")
+    assert sc._cores_used(log, "fluid s2") == "1.75 (6300 / 3600 s)"
+
+
 def test_drag_point_in_two_pieces_equals_one_run(tmp_path):
     """A drag point stopped at a step cap keeps its restart file; rerun with a larger cap it
     goes on from there and gives the same windows as one uninterrupted run."""

@@ -286,6 +286,7 @@ class LatticeFluid:
         self.t_coupling = 0.0
         self.t_fluid_phases = {}
         self.lb_steps = 0
+        self.lb_threads_max = 0  # the most numba threads an LB step was given (fluid.threads)
         self.rebuilds = 0
         self.grows = 0  # rebuilds between group insertions (a grain near the lattice top)
         self.node_steps = 0  # lattice nodes x LB steps (the sweep's work)
@@ -568,7 +569,9 @@ class LatticeFluid:
         # the LB step runs on the fluid's threads, not the DEM's: it is called from inside the
         # DEM step, whose thread count (``threads: auto``: 1 on small beds) would otherwise hold
         old_threads = numba.get_num_threads()
-        numba.set_num_threads(self._lb_threads())
+        nt = self._lb_threads()
+        self.lb_threads_max = max(self.lb_threads_max, nt)
+        numba.set_num_threads(nt)
         try:
             eng.step(1)
         finally:
@@ -614,7 +617,8 @@ class LatticeFluid:
         return bool(np.any(~np.asarray(sim.asleep, bool)[st]))
 
     # ------------------------------------------------------------------ checkpoints
-    _COUNTERS = ("n", "_sub", "lb_steps", "rebuilds", "grows", "node_steps", "nodes_max", "static_steps")
+    _COUNTERS = ("n", "_sub", "lb_steps", "rebuilds", "grows", "node_steps", "nodes_max", "static_steps",
+                 "lb_threads_max")
 
     def save_state(self, g):
         """Write what the fluid needs to continue into the HDF5 group ``g`` (a packing
@@ -700,7 +704,7 @@ class LatticeFluid:
             "lb_steps": self.lb_steps, "rebuilds": self.rebuilds, "grows": self.grows,
             "node_steps": self.node_steps, "lattice_nodes_max": self.nodes_max, "time_fluid_s": fluid,
             "map_tolerance": self.map_tolerance, "held_grain_steps": self.held_steps,
-            "static_grain_steps": self.static_steps,
+            "static_grain_steps": self.static_steps, "lb_threads_max": self.lb_threads_max,
             "time_fluid_phases_s": ph, "time_coupling_s": self.t_coupling,
             "time_dem_s": float(sim.stats.get("wall_seconds", 0.0)) - fluid - self.t_coupling,
             "mach_max": float(self.engine.mach_max) if self.engine is not None else 0.0})
