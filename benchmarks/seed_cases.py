@@ -1150,7 +1150,9 @@ def packing_run(runs, scene, seed):
             "central_lbdem": None if lbdem_central is None else float(lbdem_central),
             "dt": float(st.get("dt", float("nan"))), "steps": int(st.get("steps", 0)),
             "time": float(p.time), "stop": st.get("stop_reason"), "groups": st.get("groups"),
-            "wall": float(st.get("wall_time_s", st.get("wall_time_run_s", float("nan")))),
+            # the stepping clock summed over a resumed pack's pieces (wall_time_s: the last piece)
+            "wall": float(st.get("engine_stats", {}).get("wall_seconds",
+                                                         st.get("wall_time_s", st.get("wall_time_run_s", float("nan"))))),
             "E": st.get("youngs_modulus_Pa"), "overlap_over_d": st.get("final_max_overlap_over_d"),
             "u_over_umf": st.get("u_over_umf"), "fluid_split": st.get("time_split") or st.get("fluid_time_split")}
 
@@ -1373,7 +1375,7 @@ def packing(args):
             "profile`'s own central porosity also cuts 2 d at the periodic sides (column 'lbdem central').", ""]
     if rows:
         text += ["| scene | seed | grains | box (mm) | bed height / d | mean porosity | central porosity | "
-                 "lbdem central | stop | sim. time (s) | steps (dt) | wall (s) | max overlap / d |",
+                 "lbdem central | stop | sim. time (s) | steps (dt) | wall (s; a resumed pack's pieces summed) | max overlap / d |",
                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             cen = f"{r['central']:.4f}" if r["central"] is not None else "n/a"

@@ -287,6 +287,7 @@ class LatticeFluid:
         self.t_fluid_phases = {}
         self.lb_steps = 0
         self.lb_threads_max = 0  # the most numba threads an LB step was given (fluid.threads)
+        self._auto_threads = None  # fluid.threads auto: the count chosen at the last load check
         self.rebuilds = 0
         self.grows = 0  # rebuilds between group insertions (a grain near the lattice top)
         self.node_steps = 0  # lattice nodes x LB steps (the sweep's work)
@@ -536,14 +537,15 @@ class LatticeFluid:
     def _lb_threads(self):
         """Threads of the next LB step: ``fluid.threads``, or for ``auto`` all of numba's
         (NUMBA_NUM_THREADS) unless the machine is oversubscribed (load average above the
-        cores + 0.5: one thread, as the DEM does). The engine itself still runs a lattice of
+        cores + 0.5, checked every 256 LB steps: one thread, as the DEM does). The engine itself still runs a lattice of
         fewer than ``serial_below`` nodes on one thread."""
         top = int(numba.config.NUMBA_NUM_THREADS)
         if self.threads is not None:
             return max(1, min(self.threads, top))
-        if hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
-            return 1
-        return top
+        if self.lb_steps % 256 == 0 or self._auto_threads is None:  # the load changes slowly
+            busy = hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5
+            self._auto_threads = 1 if busy else top
+        return self._auto_threads
 
     def _lb_step(self, sim):
         eng = self.engine
