@@ -23,6 +23,13 @@ Settings (``fluid:`` section of the packing config, SI)::
       tau: null                  # null: lattice Mach 0.05 at the grains' largest speed (<= 1, >= 0.515)
       precision: float64         # float64 | float32
       map_tolerance: 0.01        # voxels: a grain that moved less is left where it was mapped
+      threads: auto              # numba threads of the LB steps (auto: all; one when oversubscribed)
+
+Threads: the LB step is called from inside a DEM step, whose own ``threads: auto`` keeps
+numba at one thread on beds under 50000 level-set nodes; each LB step therefore sets its
+own count (``fluid.threads``) and restores the DEM's after it (the trajectory does not
+depend on either count: tests/test_fluid_scene.py).  The 320-grain sand pack of
+benchmarks/seed_packing.yaml: 3656 s alone on 2 cores (benchmarks/results/seed_cases.md).
 
 Map tolerance: the engine re-maps a grain (its solid nodes, level set on its bounding
 box) and rebuilds its links every LB step; most grains of a pack rest in the bed.  A
@@ -537,8 +544,8 @@ class LatticeFluid:
     def _lb_threads(self):
         """Threads of the next LB step: ``fluid.threads``, or for ``auto`` all of numba's
         (NUMBA_NUM_THREADS) unless the machine is oversubscribed (load average above the
-        cores + 0.5, checked every 256 LB steps: one thread, as the DEM does). The engine itself still runs a lattice of
-        fewer than ``serial_below`` nodes on one thread."""
+        cores + 0.5, checked every 256 LB steps: one thread, as the DEM does). The engine
+        itself still runs a lattice of fewer than ``serial_below`` nodes on one thread."""
         top = int(numba.config.NUMBA_NUM_THREADS)
         if self.threads is not None:
             return max(1, min(self.threads, top))
