@@ -139,6 +139,33 @@ def test_lb_steps_run_on_the_fluid_threads_not_the_dems(monkeypatch):
         pack(_source(), "fluid", {**CFG, "fluid": {**CFG["fluid"], "threads": 0}}, progress=False)
 
 
+def test_fluid_pour_is_bitwise_the_same_at_one_and_two_lb_threads(monkeypatch):
+    """The thread count of the LB steps changes the cost, not the trajectory (the engine's
+    serial threshold lowered so that this small lattice runs its kernels in parallel)."""
+    import numba
+
+    from lbdem.coupling.engine import CoupledSimulation
+    from lbdem.pack import pack
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs NUMBA_NUM_THREADS >= 2")
+    init = CoupledSimulation.__init__
+
+    def parallel_init(self, *a, **k):
+        init(self, *a, **k)
+        self.serial_below = 0
+
+    monkeypatch.setattr(CoupledSimulation, "__init__", parallel_init)
+    runs = []
+    for n in (1, 2):
+        cfg = {**CFG, "threads": 1, "stop": {"t_max": 0.03}, "fluid": {**CFG["fluid"], "threads": n}}
+        runs.append(pack(_source(), "fluid", cfg, seed=3, progress=False))
+    assert runs[1].settings["fluid"]["lb_threads_max"] == 2
+    np.testing.assert_array_equal(runs[0].position, runs[1].position)
+    np.testing.assert_array_equal(runs[0].velocity, runs[1].velocity)
+    assert np.abs(runs[0].velocity).max() > 0.0  # the grains moved: a real comparison
+
+
 @pytest.mark.slow
 def test_fluid_pour_in_a_cylinder_stays_inside_and_settles_more_slowly():
     """A cylinder container is a static wall of the lattice (its bounding box, the nodes outside

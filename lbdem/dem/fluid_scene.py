@@ -27,9 +27,8 @@ Settings (``fluid:`` section of the packing config, SI)::
 
 Threads: the LB step is called from inside a DEM step, whose own ``threads: auto`` keeps
 numba at one thread on beds under 50000 level-set nodes; each LB step therefore sets its
-own count (``fluid.threads``) and restores the DEM's after it (tests/test_fluid_scene.py
-checks the count; a 20-grain sand pour gave bitwise the same trajectory at 1 and 2 LB
-threads, measured by hand in session 10).  The 320-grain sand pack of
+own count (``fluid.threads``) and restores the DEM's after it; the trajectory is bitwise
+the same at 1 and 2 LB threads (tests/test_fluid_scene.py; also a 20-grain sand pour).  The 320-grain sand pack of
 benchmarks/seed_packing.yaml: 3656 s alone on 2 cores (benchmarks/results/seed_cases.md).
 
 Map tolerance: the engine re-maps a grain (its solid nodes, level set on its bounding
