@@ -282,7 +282,10 @@ def run_drag_point(Re, d, W=None, H=None, *, tol=1e-3, max_steps=None, threads=1
 
         st = load_checkpoint(checkpoint, case=case)
         if int(st["window"]) != window:
-            raise ValueError(f"{checkpoint}: written with window {st['window']}, this run has {window}")
+            from lbdem.errors import ParameterError
+
+            raise ParameterError(f"{checkpoint}: written with a force window of {st['window']} steps, this run "
+                                 f"has {window}; pass the same window or remove the file")
         sim.load_state_dict(st["sim"])
         hist = [tuple(h) for h in np.asarray(st["hist"]).reshape(-1, 5).tolist()]
         t0 -= float(st["wall_s"])
@@ -1528,7 +1531,8 @@ def main(argv=None):
     ap.add_argument("--label", default="point", help="drag --run: label stored with the point")
     ap.add_argument("--checkpoint-dir", default=None, metavar="DIR",
                     help="drag: keep a restart file per running point in DIR (a rerun of the same point "
-                    "continues from it; removed when the point ends)")
+                    "continues from it; removed when the point converges or a guard stops it, kept at "
+                    "the step cap)")
     ap.add_argument("--checkpoint-every", type=float, default=600.0, metavar="S",
                     help="drag --checkpoint-dir: wall seconds between restart files (default 600)")
     ap.add_argument("--report", action="store_true",

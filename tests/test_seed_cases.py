@@ -167,7 +167,9 @@ def test_drag_point_in_two_pieces_equals_one_run(tmp_path):
     assert len(second["windows"]) == 4
     assert second["cd"] == pytest.approx(one["cd"], rel=1e-12)
     # a restart file written for another box is refused, not silently continued
-    with pytest.raises(Exception, match="another case"):
+    from lbdem.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="another case"):
         sc.run_drag_point(0.5, 6, 18, 24, max_steps=800, checkpoint=ck, **kw)
 
 

@@ -106,7 +106,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time as _time
 
 import numba
@@ -251,13 +250,10 @@ class LatticeFluid:
         thr = f.get("threads", FLUID_DEFAULTS["threads"])
         if thr is None or str(thr).lower() == "auto":
             self.threads = None
+        elif isinstance(thr, (int, np.integer)) and not isinstance(thr, bool) and thr >= 1:
+            self.threads = int(thr)
         else:
-            try:
-                self.threads = int(thr)
-            except (TypeError, ValueError):
-                self.threads = 0
-            if self.threads < 1 or str(thr) != str(self.threads):
-                raise ParameterError(f"fluid.threads must be 'auto' or a whole number >= 1, got {thr!r}")
+            raise ParameterError(f"fluid.threads must be 'auto' or a whole number >= 1, got {thr!r}")
         #: DEM indices of the engine's particles (the grains not static), in engine order
         self.eidx = np.zeros(0, np.int64)
         #: sleeping grains made static walls of the lattice at a rebuild: DEM index -> their
@@ -550,8 +546,9 @@ class LatticeFluid:
         if self.threads is not None:
             return max(1, min(self.threads, top))
         if self.lb_steps % 256 == 0 or self._auto_threads is None:  # the load changes slowly
-            busy = hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5
-            self._auto_threads = 1 if busy else top
+            from .simulation import oversubscribed
+
+            self._auto_threads = 1 if oversubscribed() else top
         return self._auto_threads
 
     def _lb_step(self, sim):

@@ -73,6 +73,15 @@ from .integrate import advance, second_half
 from .records import LAW_HERTZ, LAW_LINEAR, Bodies, Frame, Pairs, Params, Walls
 
 
+def oversubscribed():
+    """True while the load average exceeds the cores + 0.5: several numba threads then
+    cost more in per-step barriers than they gain (measured 9x slower with 2 threads at
+    load 7 on 2 cores), so the DEM and the fluid scene's LB steps fall back to one."""
+    import os
+
+    return hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5
+
+
 class Simulation:
     """Rigid-body DEM of spheres, cylinders and level-set grains in a container.
 
@@ -640,15 +649,11 @@ class Simulation:
 
     def _set_threads(self):
         """Set numba's thread count for this simulation; returns the previous count."""
-        import os
-
         import numba
         old = numba.get_num_threads()
         if self.threads is not None:
             numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))
-        elif hasattr(os, "getloadavg") and os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
-            # oversubscribed machine: the per-step barriers of several threads then cost
-            # far more than they gain (measured 9x slower with 2 threads at load 7 on 2 cores)
+        elif oversubscribed():
             numba.set_num_threads(1)
         return old
 
