@@ -48,6 +48,10 @@ ap.add_argument("--late", default=None,
 ap.add_argument("--late-steps", type=int, default=150, help="LB steps of --late")
 ap.add_argument("--late-lift", type=float, default=1.0e-3, help="m the last ten grains are lifted (--late)")
 ap.add_argument("--precision", default="float64", help="fluid.precision of --settle")
+ap.add_argument("--map-pass", action="store_true",
+                help="with --late: the wall time of one mapping with every grain moved (+-0.02 voxel in x per "
+                     "call) with and without the parallel centre-inside pass (engine._inside_pass), interleaved, "
+                     "at 1 and all numba threads (function map_pass)")
 ap.add_argument("--dem-hook", default=None, help="a packing checkpoint: the DEM's cost per step on its bed "
                 "with and without an external force (function dem_hook)")
 ap.add_argument("--predict", default=None, help="DEM substeps per LB step (comma-separated): the 320-grain "
@@ -312,9 +316,56 @@ def late_state(ckpt, n_lb, lift):
                  "steps": int(sim.stats["steps"]) - s0}
 
 
+def map_pass(sim, reps=3, calls=40):
+    """Wall ms per mapping of the late state's engine with every grain moved (all visited), the
+    parallel centre-inside pass off (serial tests) and on, interleaved; medians over ``calls``
+    calls (the first 5 left out) per repetition, and the pass's own share."""
+    import lbdem.coupling.engine as E
+    import lbdem.coupling.mapping as mp
+
+    eng = sim.external.engine
+    orig, t_pass = mp.inside_pass, []
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        orig(*args)
+        t_pass.append(time.perf_counter() - t0)
+
+    mp.inside_pass = timed
+    out = {"P": int(eng.P), "level_sets": int(np.count_nonzero(eng.kind == mp.LEVELSET)), "nodes": int(eng.N),
+           "load": [round(v, 2) for v in os.getloadavg()]}
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    pm0 = E.PARALLEL_MAP
+    for nt in sorted({1, top}):
+        numba.set_num_threads(nt)
+        for _rep in range(reps):
+            for lab, pm in (("serial", 10 ** 9), ("pass", pm0)):
+                E.PARALLEL_MAP = pm
+                ts = []
+                t_pass.clear()
+                for k in range(calls):
+                    eng.X[:, 0] += (0.02 if k % 2 == 0 else -0.02) * eng.dx
+                    t0 = time.perf_counter()
+                    eng._map()
+                    ts.append(time.perf_counter() - t0)
+                out.setdefault(f"{lab}_ms_{nt}t", []).append(round(1e3 * float(np.median(ts[5:])), 3))
+                if t_pass:
+                    out.setdefault(f"pass_own_ms_{nt}t", []).append(round(1e3 * float(np.median(t_pass[5:])), 3))
+    E.PARALLEL_MAP = pm0
+    mp.inside_pass = orig
+    for nt in sorted({1, top}):
+        s_, p_ = np.median(out[f"serial_ms_{nt}t"]), np.median(out.get(f"pass_ms_{nt}t", [np.nan]))
+        out[f"speedup_{nt}t"] = round(float(s_ / p_), 3)
+    return out
+
+
 load0 = os.getloadavg()
 c0 = time.process_time()
 w0 = time.perf_counter()
+if a.late and a.map_pass:
+    pk, _ = late_state(a.late, 1, a.late_lift)
+    print(json.dumps({"map_pass": map_pass(pk), "threads": int(numba.config.NUMBA_NUM_THREADS)}), flush=True)
+    sys.exit(0)
 if a.late:
     pk, st = late_state(a.late, a.late_steps, a.late_lift)
 else:

@@ -176,3 +176,56 @@ def test_fluid_scene_map_tolerance_must_not_be_negative():
 
     with pytest.raises(ParameterError, match="fluid.map_tolerance"):
         _resting_spheres(-0.1)
+
+
+def test_parallel_inside_pass_is_bitwise_the_serial_mapping(tmp_path, monkeypatch):
+    """The level-set grains' centre-inside tests computed in parallel before the serial owner
+    updates (mapping.inside_pass, engine._inside_pass) give the serial mapping's run bit for
+    bit; every code it wrote is the test at that node."""
+    import numba
+
+    from lbdem.coupling import engine as eng_mod
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs two numba threads")
+    calls = []
+    orig = mp.inside_pass
+
+    def spy(*args):
+        orig(*args)
+        calls.append((args[2].copy(), args[11].copy(), args[12].copy(), args[-2].copy(), args[-1].copy()))
+
+    a = _engine(tmp_path)
+    b = _engine(tmp_path)
+    for e in (a, b):
+        _setup(e)
+        e.serial_below = 0  # the 32^3 lattice on two threads
+        e.threads = 2
+    monkeypatch.setattr(mp, "inside_pass", spy)
+    for _n in range(40):
+        monkeypatch.setattr(eng_mod, "PARALLEL_MAP", 1)
+        a.step(1)
+        monkeypatch.setattr(eng_mod, "PARALLEL_MAP", 10 ** 9)
+        b.step(1)
+    assert len(calls) == 40  # the pass ran on every step of a, never on b's
+    assert np.array_equal(a.owner, b.owner) and np.array_equal(a.f, b.f)
+    for k in ("F_lu", "T_lu", "X", "Q"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert a.mass_covered == b.mass_covered and a.mass_refilled == b.mass_refilled
+    # the codes of the last pass are the centre test at their nodes
+    Xl, box0, box1, off, pre = calls[-1]
+    nz, ny, nx = a.owner.shape
+    dims = np.array([nx, ny, nz])
+    lo, hi = np.empty(3, np.int64), np.empty(3, np.int64)
+    n_tested = 0
+    for p in np.flatnonzero(off >= 0):
+        mp._visit_box(p, box0, box1, dims, a.periodic.astype(np.int64), lo, hi)
+        sh = hi - lo
+        codes = pre[off[p]:off[p] + int(np.prod(sh))].reshape(sh[2], sh[1], sh[0])
+        for tk, tj, ti in np.argwhere(codes != mp.PRE_NONE):
+            r = np.array([lo[0] + ti, lo[1] + tj, lo[2] + tk]) + 0.5 - Xl[p]
+            want = mp.inside(p, r[0], r[1], r[2], a.kind, a.prm, a.R, a.ls_sdf, a.ls_off, a.ls_shape,
+                             a.ls_org, a.ls_h)
+            assert (codes[tk, tj, ti] == mp.PRE_IN) == want
+            n_tested += 1
+    assert n_tested > 500  # the two grains' nodes within their outer radii

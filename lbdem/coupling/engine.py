@@ -122,6 +122,9 @@ PRECISIONS = {"float64": np.float64, "float32": np.float32}
 CONTACT_LB_STEPS = 10
 #: fewest links for which the per-particle kernels run in parallel
 PARALLEL_LINKS = 20000
+#: fewest level-set (cylinder) particles to map for which their centre-inside tests run in
+#: parallel before the serial owner updates (engine._inside_pass)
+PARALLEL_MAP = 4
 #: bounce-back schemes on the particle links (numerics.walls)
 WALLS = ("halfway", "interpolated")
 #: what F_si holds after a step (numerics.force_timing): the force the step applied, or the
@@ -427,6 +430,11 @@ class CoupledSimulation:
         self._map_X = np.full((P, 3), np.nan)
         self._map_R = np.full((P, 3, 3), np.nan)
         self._map_dirty = np.ones(P, np.bool_)
+        #: the parallel centre-inside pass's slots and codes (mapping.inside_pass; _inside_pass)
+        self._pre_off = np.full(P, -1, np.int64)
+        self._pre = np.zeros(0, np.int8)
+        self._pre_none_off = np.zeros(0, np.int64)
+        self._pre_none = np.zeros(0, np.int8)
         #: half-way links from per-particle lists while a particle's links cannot have changed
         #: (lbdem.coupling.links; bitwise the same as scanning every step); interpolated
         #: links always scan
@@ -722,11 +730,12 @@ class CoupledSimulation:
                           & np.all((self.R == self._map_R).reshape(self.P, 9), axis=1))
             if initial or not self.map_skip:
                 self._ldirty[:] = True
+            pre_off, pre = self._inside_pass(Xl, per, frozen)
             nu, ncov, mcov = mp.map_particles_links(self.owner, per, Xl, self.kind, self.prm, self.R, self.ls_sdf,
                                                     self.ls_off, self.ls_shape, self.ls_org, self.ls_h, self.box,
                                                     self.box_new, self.f, self.Ns, self._uncov, self._uncov_p,
                                                     self._swapped(), *self._F_int, self._pcov, initial,
-                                                    frozen, self._map_dirty, self._ldirty)
+                                                    frozen, self._map_dirty, self._ldirty, pre_off, pre)
             self._map_X[:] = Xl
             self._map_R[:] = self.R
             if nu >= 0:
@@ -771,6 +780,28 @@ class CoupledSimulation:
             self.phase_times["mapping"] += (t1 - t0) + (t3 - t2)
             self.phase_times["refill"] += t2 - t1
         return nu
+
+    def _inside_pass(self, Xl, per, frozen):
+        """The centre-inside tests of this mapping's level-set (and cylinder) particles, in
+        parallel (:func:`lbdem.coupling.mapping.inside_pass`) when several threads and at least
+        :data:`PARALLEL_MAP` such particles to visit make it pay; else empty arrays (the
+        serial mapping tests them itself).  The owners are bitwise the same either way."""
+        import numba
+
+        none = (self._pre_none_off, self._pre_none)
+        if numba.get_num_threads() < 2 or self.P < PARALLEL_MAP:
+            return none
+        visit = (self.kind != mp.SPHERE) & ~(frozen & ~self._map_dirty)
+        if np.count_nonzero(visit) < PARALLEL_MAP:
+            return none
+        nz, ny, nx = self.dims
+        tot = mp.inside_offsets(per, self.kind, self.box, self.box_new, np.array([nx, ny, nz], np.int64), frozen,
+                                self._map_dirty, self._pre_off)
+        if self._pre.shape[0] < tot:
+            self._pre = np.empty(tot + tot // 4, np.int8)
+        mp.inside_pass(self.owner, per, Xl, self.kind, self.prm, self.R, self.ls_sdf, self.ls_off, self.ls_shape,
+                       self.ls_org, self.ls_h, self.box, self.box_new, self._pre_off, self._pre)
+        return self._pre_off, self._pre
 
     def _lk_alloc(self, counts):
         """Link-list slots for ``counts`` links per particle (plus 25 % and 64); every list

@@ -23,7 +23,7 @@ positive, an outer radius: no point farther from the centre is inside).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..lbm import lattice
 from ..lbm.kernels import _moments
@@ -114,6 +114,102 @@ def _wrapped(lo, hi, n):
 
 
 @njit(cache=True)
+def _visit_box(p, old_box, new_box, dims, periodic, lo, hi):
+    """The nodes particle p's mapping visits: the union of its old and new bounding boxes
+    (``lo``, ``hi``: (x, y, z) half-open, unwrapped; the old box brought within half a
+    period of the new one; at most one period)."""
+    for a in range(3):
+        n = dims[a]
+        l0, h0 = old_box[p, 2 * a], old_box[p, 2 * a + 1]
+        l1, h1 = new_box[p, 2 * a], new_box[p, 2 * a + 1]
+        if periodic[a] and h0 > l0:  # the old box may sit one period away (wrap)
+            while l0 - l1 > n // 2:
+                l0 -= n
+                h0 -= n
+            while l1 - l0 > n // 2:
+                l0 += n
+                h0 += n
+        if h0 > l0:
+            lo[a] = min(l0, l1)
+            hi[a] = max(h0, h1)
+        else:
+            lo[a] = l1
+            hi[a] = h1
+        if periodic[a] and hi[a] - lo[a] > n:
+            hi[a] = lo[a] + n
+
+
+#: :func:`inside_pass` codes: the centre test's answer, or not evaluated
+PRE_OUT, PRE_IN, PRE_NONE = 0, 1, 2
+
+
+@njit(cache=True)
+def inside_offsets(periodic, kind, old_box, new_box, dims, frozen, dirty, pre_off):
+    """Slots of :func:`inside_pass`: ``pre_off[p]`` the offset of particle p's visited box in
+    the code buffer (-1: not precomputed: spheres, whose test is one product, and particles
+    the mapping skips now).  Returns the buffer's length."""
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    tot = 0
+    for p in range(kind.shape[0]):
+        pre_off[p] = -1
+        if kind[p] == SPHERE or (frozen[p] and not dirty[p]):
+            continue
+        _visit_box(p, old_box, new_box, dims, periodic, lo, hi)
+        pre_off[p] = tot
+        tot += max(hi[0] - lo[0], 0) * max(hi[1] - lo[1], 0) * max(hi[2] - lo[2], 0)
+    return tot
+
+
+@njit(cache=True, parallel=True)
+def inside_pass(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
+                old_box, new_box, pre_off, pre):
+    """The centre-inside tests of :func:`map_particles_links`, in parallel over particles,
+    before its (serial, ordered) owner updates: ``pre[pre_off[p] + (tk * hy + tj) * hx + ti]``
+    is :data:`PRE_IN` / :data:`PRE_OUT` for node (ti, tj, tk) of p's visited box, or
+    :data:`PRE_NONE` where the mapping would not test it (a static node, one outside the
+    outer radius, one another particle owns now: that owner may release it first, and the
+    mapping then tests the node itself).  The offsets, products and the test are the
+    mapping's, so its result is bitwise the same with and without this pass."""
+    nz, ny, nx = owner.shape
+    dims = np.array([nx, ny, nz])
+    P = kind.shape[0]
+    for p in prange(P):
+        if pre_off[p] < 0:
+            continue
+        lo = np.empty(3, np.int64)
+        hi = np.empty(3, np.int64)
+        _visit_box(p, old_box, new_box, dims, periodic, lo, hi)
+        hx = hi[0] - lo[0]
+        hy = hi[1] - lo[1]
+        lsr = prm[p, 1] if kind[p] == LEVELSET else 0.0
+        lsr2 = lsr * lsr
+        o0 = pre_off[p]
+        for tk in range(hi[2] - lo[2]):
+            kk = (lo[2] + tk) % nz
+            rz = lo[2] + tk + 0.5 - X[p, 2]
+            for tj in range(hy):
+                jj = (lo[1] + tj) % ny
+                ry = lo[1] + tj + 0.5 - X[p, 1]
+                ryz = ry * ry + rz * rz
+                b = o0 + (tk * hy + tj) * hx
+                if lsr > 0.0 and ryz > lsr2:
+                    for ti in range(hx):
+                        pre[b + ti] = PRE_NONE
+                    continue
+                for ti in range(hx):
+                    ii = (lo[0] + ti) % nx
+                    o = owner[kk, jj, ii]
+                    rx = lo[0] + ti + 0.5 - X[p, 0]
+                    if (o >= 0 and o != p) or o == STATIC or (lsr > 0.0 and rx * rx + ryz > lsr2):
+                        pre[b + ti] = PRE_NONE
+                    elif inside(p, rx, ry, rz, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h):
+                        pre[b + ti] = PRE_IN
+                    else:
+                        pre[b + ti] = PRE_OUT
+
+
+@njit(cache=True)
 def map_particles(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
                   old_box, new_box, f, N, uncov, uncov_p, swapped, F0, F1, F2, pcov, full):
     """:func:`map_particles_skip` mapping every particle (no particle skipped)."""
@@ -200,13 +296,14 @@ def map_particles_skip(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shap
     """:func:`map_particles_links` without the link flags (``ldirty`` empty)."""
     return map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
                                old_box, new_box, f, N, uncov, uncov_p, swapped, F0, F1, F2, pcov, full,
-                               frozen, dirty, np.zeros(0, np.bool_))
+                               frozen, dirty, np.zeros(0, np.bool_), np.zeros(0, np.int64),
+                               np.zeros(0, np.int8))
 
 
 @njit(cache=True)
 def map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h,
                         old_box, new_box, f, N, uncov, uncov_p, swapped, F0, F1, F2, pcov, full,
-                        frozen, dirty, ldirty):
+                        frozen, dirty, ldirty, pre_off, pre):
     """Update ``owner`` for the particles' new positions.
 
     Visits, per particle, the union of its old and new bounding boxes.  A fluid node
@@ -235,12 +332,17 @@ def map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_sha
     every visited particle that is not ``frozen`` and, at every node whose owner changes, for
     every particle whose ``new_box`` grown by one node holds it.
 
+    Precomputed tests (``pre_off``, ``pre``; both empty for none): the centre-inside answers
+    of :func:`inside_pass` for the particles with ``pre_off[p] >= 0`` (computed in parallel
+    before this serial pass; a node it did not test is tested here).
+
     Returns
     -------
     (n_uncovered, n_covered, covered_mass) ; ``n_uncovered = -1`` when ``uncov`` is too
     small (the caller collects the :data:`UNCOVERED` nodes itself).
     """
     nz, ny, nx = owner.shape
+    has_pre = pre_off.shape[0] > 0
     nu = 0
     ncov = 0
     mcov = 0.0
@@ -256,25 +358,7 @@ def map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_sha
         dirty[p] = False
         if links and not frozen[p]:
             ldirty[p] = True
-        for a in range(3):
-            n = dims[a]
-            l0, h0 = old_box[p, 2 * a], old_box[p, 2 * a + 1]
-            l1, h1 = new_box[p, 2 * a], new_box[p, 2 * a + 1]
-            if periodic[a] and h0 > l0:  # the old box may sit one period away (wrap)
-                while l0 - l1 > n // 2:
-                    l0 -= n
-                    h0 -= n
-                while l1 - l0 > n // 2:
-                    l0 += n
-                    h0 += n
-            if h0 > l0:
-                lo[a] = min(l0, l1)
-                hi[a] = max(h0, h1)
-            else:
-                lo[a] = l1
-                hi[a] = h1
-            if periodic[a] and hi[a] - lo[a] > n:
-                hi[a] = lo[a] + n
+        _visit_box(p, old_box, new_box, dims, periodic, lo, hi)
         wi = _wrapped(lo[0], hi[0], nx)
         wj = _wrapped(lo[1], hi[1], ny)
         wk = _wrapped(lo[2], hi[2], nz)
@@ -289,6 +373,7 @@ def map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_sha
         # is a convex combination of positive grid values)
         lsr = prm[p, 1] if kind[p] == LEVELSET else 0.0
         lsr2 = lsr * lsr
+        o0 = pre_off[p] if has_pre else -1
         for tk in range(hi[2] - lo[2]):
             kk = wk[tk]
             rz = lo[2] + tk + 0.5 - X[p, 2]
@@ -339,7 +424,11 @@ def map_particles_links(owner, periodic, X, kind, prm, R, ls_sdf, ls_off, ls_sha
                     elif lsr > 0.0 and rx * rx + ryz > lsr2:
                         ins = False
                     else:
-                        ins = inside(p, rx, ry, rz, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h)
+                        code = pre[o0 + (tk * (hi[1] - lo[1]) + tj) * (hi[0] - lo[0]) + ti] if o0 >= 0 else PRE_NONE
+                        if code == PRE_NONE:
+                            ins = inside(p, rx, ry, rz, kind, prm, R, ls_sdf, ls_off, ls_shape, ls_org, ls_h)
+                        else:
+                            ins = code == PRE_IN
                     if ins:
                         if o < 0:
                             if o == FLUID:
