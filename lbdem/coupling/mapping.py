@@ -7,7 +7,11 @@ fluid node and the particle index for a node whose centre lies inside that parti
 (a centre-inside test: analytic for spheres and cylinders, trilinear level set for
 library grains).  Only the nodes of each particle's bounding box (old and new
 position) are visited per step, so the cost scales with the particles' volume, not
-with the box.
+with the box.  The owner updates are serial (in particle order: the first particle to
+claim a node keeps it), but the centre-inside tests of level-set grains, ~3/4 of the
+mapping's time on a bed of moving sand grains, can be computed before them in parallel
+(:func:`inside_pass`; the engine does when it has two threads and several such grains
+to map), with a bitwise identical result.
 
 Conventions inside this module: lattice units (dx = 1), vectors (x, y, z), node
 ``[k, j, i]`` centred at ``(i + 1/2, j + 1/2, k + 1/2)``; particle positions are kept
