@@ -29,7 +29,7 @@ Threads: the LB step is called from inside a DEM step, whose own ``threads: auto
 numba at one thread on beds under 50000 level-set nodes; each LB step therefore sets its
 own count (``fluid.threads``) and restores the DEM's after it; the trajectory is bitwise
 the same at 1 and 2 LB threads (tests/test_fluid_scene.py; also a 20-grain sand pour).  The 320-grain sand pack of
-benchmarks/seed_packing.yaml: 3656 s alone on 2 cores (benchmarks/results/seed_cases.md).
+benchmarks/seed_packing.yaml: 3076 s alone on 2 cores (benchmarks/results/seed_cases.md).
 
 Map tolerance: the engine re-maps a grain (its solid nodes, level set on its bounding
 box) and rebuilds its links every LB step; most grains of a pack rest in the bed.  A
